@@ -1,0 +1,281 @@
+"""Loop kernels: scalar kinematics for the 1 kHz loop, compiled with numba when available.
+
+These are the "fast private inner-loop versions" beside the checked public functions of
+:mod:`falconlfd.kinematics` (which are vectorised numpy and validate their input). The
+kernels do **no input checking**; callers own that. Outputs are written into caller-owned
+arrays (``out`` style), so a loop does not allocate.
+
+Compilation: when numba is importable (the ``fast`` extra) and the environment variable
+``FALCONLFD_JIT`` is not ``0``, every kernel is compiled with ``numba.njit(cache=True)``
+(the cache lives beside this file, so only the first run compiles). Otherwise the same
+functions run as plain Python, about 50 times slower but identical in result; the tests
+run both. This module imports numba, so the math core imports it lazily, on first use.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .geometry import _A, _B, _C, _CP, _DE, _F, _R, _S, _SINGULAR, _SP
+
+__all__ = ["JIT", "leg", "ik_jac", "ik_jac_jdot", "jdot", "solve3", "solve3T", "fk"]
+
+
+def _identity(fn):
+    return fn
+
+
+JIT = False
+jit = _identity
+if os.environ.get("FALCONLFD_JIT", "1") != "0":
+    try:
+        import numba
+
+        def jit(fn):  # noqa: F811 - the compiled variant of the decorator
+            return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+        JIT = True
+    except ImportError:  # the `fast` extra is not installed: plain Python, same results
+        pass
+
+_CP0, _CP1, _CP2 = _CP
+_SP0, _SP1, _SP2 = _SP
+
+
+@jit
+def leg(x, y, z, cp, sp):
+    """One leg's IK terms: ``(ok, theta1, c1, s1, c2, s2, c3, s3, D)``.
+
+    ``c`` and ``s`` are cosines and sines of theta1..3 and ``D = a s3 sin(theta2 - theta1)``
+    (the Jacobian row's denominator). ``ok`` is False out of reach or at a singular pose.
+    """
+    u = cp * x + sp * y - _R
+    c3 = (-sp * x + cp * y - _S + _F) / _B
+    s3sq = 1.0 - c3 * c3
+    if s3sq <= 0.0:
+        return False, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0
+    s3 = math.sqrt(s3sq)
+    k = _DE + _B * s3
+    uc = u + _C
+    zz = z * z
+    kk = k * k
+    um = uc - _A
+    up = uc + _A
+    l0 = zz + um * um - kk
+    l2 = zz + up * up - kk
+    l1 = -4.0 * _A * z
+    disc = l1 * l1 - 4.0 * l0 * l2
+    if disc < 0.0 or l2 == 0.0:
+        return False, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0
+    t = (-l1 - math.sqrt(disc)) / (2.0 * l2)
+    tt = t * t
+    den = 1.0 + tt
+    c1 = (1.0 - tt) / den
+    s1 = 2.0 * t / den
+    c2 = (uc - _A * c1) / k
+    s2sq = 1.0 - c2 * c2
+    if s2sq < 0.0:
+        return False, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0
+    s2 = math.sqrt(s2sq)
+    D = _A * s3 * (s2 * c1 - c2 * s1)
+    if -_SINGULAR < D < _SINGULAR:
+        return False, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0
+    return True, 2.0 * math.atan(t), c1, s1, c2, s2, c3, s3, D
+
+
+@jit
+def _jrow(c2, s2, c3, s3, D, cp, sp, J, i):
+    a = c2 * s3 / D
+    b = c3 / D
+    J[i, 0] = cp * a - sp * b
+    J[i, 1] = sp * a + cp * b
+    J[i, 2] = s2 * s3 / D
+
+
+@jit
+def ik_jac(x, y, z, q, J):
+    """IK and Jacobian at (x, y, z) into ``q`` (3,) and ``J`` (3, 3); False out of reach."""
+    ok0, t0, _, _, c2, s2, c3, s3, D = leg(x, y, z, _CP0, _SP0)
+    if not ok0:
+        return False
+    _jrow(c2, s2, c3, s3, D, _CP0, _SP0, J, 0)
+    ok1, t1, _, _, c2, s2, c3, s3, D = leg(x, y, z, _CP1, _SP1)
+    if not ok1:
+        return False
+    _jrow(c2, s2, c3, s3, D, _CP1, _SP1, J, 1)
+    ok2, t2, _, _, c2, s2, c3, s3, D = leg(x, y, z, _CP2, _SP2)
+    if not ok2:
+        return False
+    _jrow(c2, s2, c3, s3, D, _CP2, _SP2, J, 2)
+    q[0] = t0
+    q[1] = t1
+    q[2] = t2
+    return True
+
+
+@jit
+def _jdot_row(c1, s1, c2, s2, c3, s3, D, cp, sp, xd, yd, zd, J, Jd, i):
+    a = c2 * s3 / D
+    b = c3 / D
+    j0 = cp * a - sp * b
+    j1 = sp * a + cp * b
+    j2 = s2 * s3 / D
+    J[i, 0] = j0
+    J[i, 1] = j1
+    J[i, 2] = j2
+    ud = cp * xd + sp * yd
+    vd = -sp * xd + cp * yd
+    k = _DE + _B * s3
+    th1d = j0 * xd + j1 * yd + j2 * zd
+    th3d = -vd / (_B * s3)
+    cos21 = c2 * c1 + s2 * s1
+    sin21 = s2 * c1 - c2 * s1
+    th2d = (-s2 * ud + c2 * zd - _A * cos21 * th1d) / k
+    common = -s2 * th2d * s3 + c2 * c3 * th3d
+    g = _A * (c3 * th3d * sin21 + s3 * cos21 * (th2d - th1d)) / D
+    Jd[i, 0] = (cp * common + sp * s3 * th3d) / D - j0 * g
+    Jd[i, 1] = (sp * common - cp * s3 * th3d) / D - j1 * g
+    Jd[i, 2] = (c2 * th2d * s3 + s2 * c3 * th3d) / D - j2 * g
+
+
+@jit
+def ik_jac_jdot(x, y, z, xd, yd, zd, q, J, Jd):
+    """IK, Jacobian and its time derivative in one pass; False out of reach."""
+    ok0, t0, c1, s1, c2, s2, c3, s3, D = leg(x, y, z, _CP0, _SP0)
+    if not ok0:
+        return False
+    _jdot_row(c1, s1, c2, s2, c3, s3, D, _CP0, _SP0, xd, yd, zd, J, Jd, 0)
+    ok1, t1, c1, s1, c2, s2, c3, s3, D = leg(x, y, z, _CP1, _SP1)
+    if not ok1:
+        return False
+    _jdot_row(c1, s1, c2, s2, c3, s3, D, _CP1, _SP1, xd, yd, zd, J, Jd, 1)
+    ok2, t2, c1, s1, c2, s2, c3, s3, D = leg(x, y, z, _CP2, _SP2)
+    if not ok2:
+        return False
+    _jdot_row(c1, s1, c2, s2, c3, s3, D, _CP2, _SP2, xd, yd, zd, J, Jd, 2)
+    q[0] = t0
+    q[1] = t1
+    q[2] = t2
+    return True
+
+
+@jit
+def jdot(x, y, z, xd, yd, zd, J, Jd):
+    """Jacobian and its time derivative into ``J`` and ``Jd``; False out of reach."""
+    ok0, _, c1, s1, c2, s2, c3, s3, D = leg(x, y, z, _CP0, _SP0)
+    if not ok0:
+        return False
+    _jdot_row(c1, s1, c2, s2, c3, s3, D, _CP0, _SP0, xd, yd, zd, J, Jd, 0)
+    ok1, _, c1, s1, c2, s2, c3, s3, D = leg(x, y, z, _CP1, _SP1)
+    if not ok1:
+        return False
+    _jdot_row(c1, s1, c2, s2, c3, s3, D, _CP1, _SP1, xd, yd, zd, J, Jd, 1)
+    ok2, _, c1, s1, c2, s2, c3, s3, D = leg(x, y, z, _CP2, _SP2)
+    if not ok2:
+        return False
+    _jdot_row(c1, s1, c2, s2, c3, s3, D, _CP2, _SP2, xd, yd, zd, J, Jd, 2)
+    return True
+
+
+@jit
+def solve3(A, b0, b1, b2, out):
+    """Solve ``A x = b`` for a 3x3 ``A`` by Cramer's rule into ``out``; False if singular."""
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, i = A[2, 0], A[2, 1], A[2, 2]
+    A0 = e * i - f * h
+    A1 = f * g - d * i
+    A2 = d * h - e * g
+    det = a * A0 + b * A1 + c * A2
+    if det == 0.0 or det != det:
+        return False
+    inv = 1.0 / det
+    out[0] = (A0 * b0 + (c * h - b * i) * b1 + (b * f - c * e) * b2) * inv
+    out[1] = (A1 * b0 + (a * i - c * g) * b1 + (c * d - a * f) * b2) * inv
+    out[2] = (A2 * b0 + (b * g - a * h) * b1 + (a * e - b * d) * b2) * inv
+    return True
+
+
+@jit
+def solve3T(A, b0, b1, b2, out):
+    """Solve ``A^T x = b`` (the torque map tau = J^-T F) into ``out``; False if singular."""
+    a, d, g = A[0, 0], A[0, 1], A[0, 2]
+    b, e, h = A[1, 0], A[1, 1], A[1, 2]
+    c, f, i = A[2, 0], A[2, 1], A[2, 2]
+    A0 = e * i - f * h
+    A1 = f * g - d * i
+    A2 = d * h - e * g
+    det = a * A0 + b * A1 + c * A2
+    if det == 0.0 or det != det:
+        return False
+    inv = 1.0 / det
+    out[0] = (A0 * b0 + (c * h - b * i) * b1 + (b * f - c * e) * b2) * inv
+    out[1] = (A1 * b0 + (a * i - c * g) * b1 + (c * d - a * f) * b2) * inv
+    out[2] = (A2 * b0 + (b * g - a * h) * b1 + (a * e - b * d) * b2) * inv
+    return True
+
+
+@jit
+def fk(q0, q1, q2, x, y, z, tol, max_iter, max_halvings, p, J):
+    """Damped Newton forward kinematics.
+
+    Writes the point into ``p`` (3,) and the Jacobian at the last iterate into ``J``.
+    Returns ``(iterations, residual, converged)``.
+
+    Each iteration evaluates IK and J at the iterate and the correction
+    ``dx = J^-1 (q - IK(p))``; when ``max|dx| <= tol`` it returns ``p + dx`` (whose error
+    is of order ``|dx|^2``). Otherwise it steps, halving the step up to ``max_halvings``
+    times while it leaves the reach or raises the residual (libnifalcon's fixed 0.5 gain,
+    made adaptive); a step shorter than 1 mm is taken as soon as it stays in reach.
+    An unreachable start falls back to the mid-workspace point (0, 0, 0.11).
+    """
+    qk = np.empty(3)
+    dx = np.empty(3)
+    Jn = np.empty((3, 3))
+    if not ik_jac(x, y, z, qk, J):
+        x, y, z = 0.0, 0.0, 0.11
+        ik_jac(x, y, z, qk, J)
+    res = max(abs(q0 - qk[0]), max(abs(q1 - qk[1]), abs(q2 - qk[2])))
+    for it in range(1, max_iter + 1):
+        if not solve3(J, q0 - qk[0], q1 - qk[1], q2 - qk[2], dx):
+            p[0], p[1], p[2] = x, y, z
+            return it, res, False
+        dmax = max(abs(dx[0]), max(abs(dx[1]), abs(dx[2])))
+        if dmax <= tol:
+            p[0], p[1], p[2] = x + dx[0], y + dx[1], z + dx[2]
+            return it, res, True
+        step = 1.0
+        accepted = False
+        xn, yn, zn, resn = x, y, z, res
+        for _ in range(max_halvings + 1):
+            xn = x + step * dx[0]
+            yn = y + step * dx[1]
+            zn = z + step * dx[2]
+            if ik_jac(xn, yn, zn, qk, Jn):
+                resn = max(abs(q0 - qk[0]), max(abs(q1 - qk[1]), abs(q2 - qk[2])))
+                if resn < res or step * dmax < 1e-3:
+                    accepted = True
+                    break
+            step *= 0.5
+        if not accepted:
+            p[0], p[1], p[2] = x, y, z
+            return it, res, False
+        x, y, z, res = xn, yn, zn, resn
+        J[:, :] = Jn
+    p[0], p[1], p[2] = x, y, z
+    return max_iter, res, False
+
+
+@jit
+def ik_jac_batch(P, Q, JJ):
+    """IK and Jacobian for each row of ``P`` (n, 3) into ``Q`` (n, 3) and ``JJ`` (n, 3, 3).
+
+    Returns the number of points out of reach (their rows are left undefined)."""
+    bad = 0
+    for n in range(P.shape[0]):
+        if not ik_jac(P[n, 0], P[n, 1], P[n, 2], Q[n], JJ[n]):
+            bad += 1
+    return bad

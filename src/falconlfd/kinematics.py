@@ -1,0 +1,411 @@
+r"""Kinematics of the Novint Falcon: inverse, forward, Jacobian and its derivative.
+
+Frame (FALCON.md section 1, libnifalcon's): origin on the device axis in the plane of the
+leg bases, x right, y up, z along the axis towards the user. Metres, radians, seconds.
+
+Symbols
+-------
+=========  ===========================================  ============  =====
+symbol     meaning                                      shape         unit
+=========  ===========================================  ============  =====
+``p``      end-effector position (x, y, z)              (..., 3)      m
+``v``      end-effector velocity                        (..., 3)      m/s
+``q``      actuated angles theta1 of legs 1..3          (..., 3)      rad
+``theta``  all leg angles, ``theta[..., i, j]`` =       (..., 3, 3)   rad
+           theta_{j+1} of leg i+1
+``J``      Jacobian, :math:`\dot q = J \dot x`          (..., 3, 3)   rad/m
+``J_dot``  its time derivative                          (..., 3, 3)   rad/(m s)
+``ticks``  encoder counts                               (..., 3)      1
+=========  ===========================================  ============  =====
+
+Each leg i is rotated into its own frame by its base angle :math:`\phi_i`,
+
+.. math::
+    u = \cos\phi_i x + \sin\phi_i y - r, \quad v = -\sin\phi_i x + \cos\phi_i y - s,
+    \quad w = z
+
+and obeys :math:`u + c = a\cos\theta_1 + k\cos\theta_2`, :math:`w = a\sin\theta_1 +
+k\sin\theta_2`, :math:`v = b\cos\theta_3 - f`, :math:`k = d + e + b\sin\theta_3`.
+The closed-form inverse follows FALCON.md section 2 (after Stamper's thesis, the paper's
+reference [11]); the Jacobian row of leg i (FALCON.md section 3, paper eq. 1) is
+
+.. math::
+    J_i = \frac{[\cos\phi_i c_2 s_3 - \sin\phi_i c_3,\;
+                 \sin\phi_i c_2 s_3 + \cos\phi_i c_3,\; s_2 s_3]}
+               {a s_3 \sin(\theta_2 - \theta_1)}.
+
+Two implementations sit side by side: the public functions here are batch-capable numpy
+code that checks its input; the scalar kernels of :mod:`falconlfd._kernels` (compiled
+with numba when the ``fast`` extra is installed) serve forward kinematics and the 1 kHz
+loop, where a numpy call on a 3-vector costs more than the arithmetic. Tests check one
+against the other.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConvergenceError, InputError, UnreachableError
+from .geometry import (
+    _A, _B, _C, _CP, _DE, _F, _R, _S, _SINGULAR, _SP, ENCODER_DEG_PER_TICK, ENCODER_OFFSET_DEG,
+    GEOMETRY, HOME, Geometry,
+)
+
+__all__ = [
+    "Geometry",
+    "GEOMETRY",
+    "HOME",
+    "FKResult",
+    "leg_angles",
+    "inverse_kinematics",
+    "jacobian",
+    "inverse_kinematics_and_jacobian",
+    "jacobian_derivative",
+    "forward_kinematics",
+    "forward_kinematics_result",
+    "ticks_to_angles",
+    "angles_to_ticks",
+    "in_workspace",
+    "WORKSPACE_BOX",
+]
+
+
+#: Axis-aligned box (m) of the documented ~10 cm workspace, used by :func:`in_workspace`.
+WORKSPACE_BOX = ((-0.06, 0.06), (-0.065, 0.065), (0.055, 0.185))
+
+_CP_ARR = np.array(_CP)
+_SP_ARR = np.array(_SP)
+_RAD_PER_TICK = math.radians(ENCODER_DEG_PER_TICK)
+_OFFSET_RAD = math.radians(ENCODER_OFFSET_DEG)
+
+
+# --------------------------------------------------------------------------------------
+# input checks
+def _as_points(p, name: str = "p") -> np.ndarray:
+    arr = np.asarray(p, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise InputError(f"{name} must have shape (..., 3), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} must be finite, got {arr if arr.size <= 9 else 'non-finite values'}")
+    return arr
+
+
+# --------------------------------------------------------------------------------------
+# vectorised numpy implementation
+def _leg_terms_unchecked(p: np.ndarray):
+    """Per-leg intermediate quantities (each shape (..., 3)) and the out-of-reach mask."""
+    x = p[..., 0:1]
+    y = p[..., 1:2]
+    w = p[..., 2:3]
+    u = _CP_ARR * x + _SP_ARR * y - _R
+    v = -_SP_ARR * x + _CP_ARR * y - _S
+    c3 = (v + _F) / _B
+    s3sq = 1.0 - c3 * c3
+    s3 = np.sqrt(np.maximum(s3sq, 0.0))
+    k = _DE + _B * s3
+    uc = u + _C
+    ww = w * w
+    kk = k * k
+    l0 = ww + (uc - _A) ** 2 - kk
+    l2 = ww + (uc + _A) ** 2 - kk
+    l1 = -4.0 * _A * w
+    disc = l1 * l1 - 4.0 * l0 * l2
+    t = (-l1 - np.sqrt(np.maximum(disc, 0.0))) / np.where(l2 == 0.0, np.nan, 2.0 * l2)
+    tt = t * t
+    den = 1.0 + tt
+    c1 = (1.0 - tt) / den
+    s1 = 2.0 * t / den
+    c2 = (uc - _A * c1) / k
+    s2 = np.sqrt(np.maximum(1.0 - c2 * c2, 0.0))
+    D = _A * s3 * (s2 * c1 - c2 * s1)
+    bad = (s3sq <= 0.0) | (disc < 0.0) | ~np.isfinite(t) | (np.abs(c2) > 1.0) | (np.abs(D) < _SINGULAR)
+    return (t, c1, s1, c2, s2, c3, s3, D), bad
+
+
+def _reachable(p: np.ndarray) -> np.ndarray:
+    """Bool array of shape (...): every leg has a real, non-singular solution."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        _, bad = _leg_terms_unchecked(p)
+    return ~np.any(bad, axis=-1)
+
+
+def _leg_terms(p: np.ndarray):
+    """Per-leg intermediate quantities, each shape (..., 3); raises if any point is unreachable."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        terms, bad = _leg_terms_unchecked(p)
+    if np.any(bad):
+        rows = np.any(bad, axis=-1)
+        first = p.reshape(-1, 3)[np.flatnonzero(rows.reshape(-1))[0]]
+        leg = bad.reshape(-1, 3)[np.flatnonzero(rows.reshape(-1))[0]]
+        raise UnreachableError(tuple(first), int(np.count_nonzero(rows)),
+                               f"no real solution for leg {int(np.argmax(leg)) + 1}")
+    return terms
+
+
+def _jacobian_from_terms(c2, s2, c3, s3, D) -> np.ndarray:
+    J = np.empty(c2.shape + (3,))
+    c2s3 = c2 * s3
+    J[..., 0] = (_CP_ARR * c2s3 - _SP_ARR * c3) / D
+    J[..., 1] = (_SP_ARR * c2s3 + _CP_ARR * c3) / D
+    J[..., 2] = s2 * s3 / D
+    return J
+
+
+def leg_angles(p) -> np.ndarray:
+    """All joint angles of the three legs (closed-form inverse kinematics).
+
+    Parameters
+    ----------
+    p : array-like, shape (..., 3)
+        End-effector positions in metres.
+
+    Returns
+    -------
+    theta : ndarray, shape (..., 3, 3)
+        ``theta[..., i, j]`` is angle theta_{j+1} of leg i+1 in radians; ``theta[..., :, 0]``
+        are the actuated angles.
+
+    Raises
+    ------
+    UnreachableError
+        If a point is out of reach (no real solution, or a singular pose).
+    """
+    p = _as_points(p)
+    t, c1, s1, c2, s2, c3, s3, D = _leg_terms(p)
+    th = np.empty(p.shape[:-1] + (3, 3))
+    th[..., 0] = 2.0 * np.arctan(t)
+    th[..., 1] = np.arccos(np.clip(c2, -1.0, 1.0))
+    th[..., 2] = np.arccos(np.clip(c3, -1.0, 1.0))
+    return th
+
+
+def inverse_kinematics(p) -> np.ndarray:
+    """Actuated angles of the three legs for end-effector position(s) ``p``.
+
+    Parameters
+    ----------
+    p : array-like, shape (..., 3)
+        Positions in metres.
+
+    Returns
+    -------
+    q : ndarray, shape (..., 3)
+        theta1 of legs 1..3 in radians. At (0, 0, 0.11) all three are 0.2825332 rad.
+    """
+    p = _as_points(p)
+    t = _leg_terms(p)[0]
+    return 2.0 * np.arctan(t)
+
+
+def jacobian(p) -> np.ndarray:
+    """Jacobian ``J`` with :math:`\\dot q = J \\dot x` (paper eq. 1), shape (..., 3, 3)."""
+    p = _as_points(p)
+    _, _, _, c2, s2, c3, s3, D = _leg_terms(p)
+    return _jacobian_from_terms(c2, s2, c3, s3, D)
+
+
+#: Batches at least this large go to the compiled kernel when numba is available.
+_BATCH_KERNEL_MIN = 512
+
+
+def inverse_kinematics_and_jacobian(p) -> tuple[np.ndarray, np.ndarray]:
+    """``(inverse_kinematics(p), jacobian(p))`` computed in one pass (shared leg terms).
+
+    Large batches run through the compiled loop kernel when the ``fast`` extra is
+    installed (same results to rounding); otherwise, and for errors, the numpy path.
+    """
+    p = _as_points(p)
+    if p.ndim >= 2 and p.size >= 3 * _BATCH_KERNEL_MIN:
+        from . import _kernels
+
+        if _kernels.JIT:
+            flat = np.ascontiguousarray(p.reshape(-1, 3))
+            Q = np.empty_like(flat)
+            JJ = np.empty((flat.shape[0], 3, 3))
+            if _kernels.ik_jac_batch(flat, Q, JJ) == 0:
+                return Q.reshape(p.shape), JJ.reshape(p.shape + (3,))
+    t, _, _, c2, s2, c3, s3, D = _leg_terms(p)
+    return 2.0 * np.arctan(t), _jacobian_from_terms(c2, s2, c3, s3, D)
+
+
+def jacobian_derivative(p, v) -> np.ndarray:
+    r"""Time derivative of the Jacobian, :math:`\dot J(p, \dot p)`, shape (..., 3, 3).
+
+    The leg angle rates follow from the leg relations: :math:`\dot\theta_1 = J_i \dot x`,
+    :math:`\dot\theta_3 = -\dot v / (b s_3)`, and
+    :math:`\dot\theta_2 = (-s_2 \dot u + c_2 \dot w - a\cos(\theta_2-\theta_1)\dot\theta_1)/k`.
+
+    Parameters
+    ----------
+    p : array-like, shape (..., 3)
+        Positions (m).
+    v : array-like, shape (..., 3)
+        Velocities (m/s), broadcastable against ``p``.
+    """
+    p = _as_points(p)
+    v = _as_points(v, "v")
+    p, v = np.broadcast_arrays(p, v)
+    t, c1, s1, c2, s2, c3, s3, D = _leg_terms(p)
+    J = _jacobian_from_terms(c2, s2, c3, s3, D)
+    xd = v[..., 0:1]
+    yd = v[..., 1:2]
+    zd = v[..., 2:3]
+    ud = _CP_ARR * xd + _SP_ARR * yd
+    vd = -_SP_ARR * xd + _CP_ARR * yd
+    k = _DE + _B * s3
+    th1d = np.einsum("...ij,...j->...i", J, v)
+    th3d = -vd / (_B * s3)
+    cos21 = c2 * c1 + s2 * s1
+    sin21 = s2 * c1 - c2 * s1
+    th2d = (-s2 * ud + c2 * zd - _A * cos21 * th1d) / k
+    common = -s2 * th2d * s3 + c2 * c3 * th3d
+    Nd = np.empty_like(J)
+    Nd[..., 0] = _CP_ARR * common + _SP_ARR * s3 * th3d
+    Nd[..., 1] = _SP_ARR * common - _CP_ARR * s3 * th3d
+    Nd[..., 2] = c2 * th2d * s3 + s2 * c3 * th3d
+    Dd = _A * (c3 * th3d * sin21 + s3 * cos21 * (th2d - th1d))
+    return Nd / D[..., None] - J * (Dd / D)[..., None]
+
+
+# --------------------------------------------------------------------------------------
+# forward kinematics (public)
+@dataclass(frozen=True)
+class FKResult:
+    """Outcome of :func:`forward_kinematics_result`.
+
+    Attributes
+    ----------
+    p : ndarray, shape (3,)
+        The position found (m).
+    iterations : int
+        Newton iterations (Jacobian evaluations) used.
+    residual : float
+        Largest joint residual ``|q - IK(p_k)|`` (rad) at the last iterate ``p_k``; the
+        returned ``p`` adds one more Newton correction, so its error is smaller still.
+    converged : bool
+        Whether the step fell below ``tol``.
+    """
+
+    p: np.ndarray
+    iterations: int
+    residual: float
+    converged: bool
+
+
+def _check_fk_args(q, guess, tol, max_iter, max_halvings):
+    q = np.asarray(q, dtype=float)
+    if q.shape != (3,):
+        raise InputError(f"q must have shape (3,), got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InputError(f"q must be finite, got {q}")
+    if guess is None:
+        g = HOME
+    else:
+        g = np.asarray(guess, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise InputError(f"guess must be a finite point of shape (3,), got {guess!r}")
+    if not (tol > 0.0):
+        raise InputError(f"tol must be positive, got {tol!r}")
+    if int(max_iter) < 1:
+        raise InputError(f"max_iter must be at least 1, got {max_iter!r}")
+    if int(max_halvings) < 0:
+        raise InputError(f"max_halvings must be non-negative, got {max_halvings!r}")
+    return q, g
+
+
+def forward_kinematics_result(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
+                              max_halvings: int = 12) -> FKResult:
+    """Forward kinematics by damped Newton-Raphson, reporting iterations and residual.
+
+    Same arguments as :func:`forward_kinematics`; never raises on non-convergence (look at
+    ``converged``).
+    """
+    q, g = _check_fk_args(q, guess, tol, max_iter, max_halvings)
+    from . import _kernels
+
+    p = np.empty(3)
+    it, res, ok = _kernels.fk(float(q[0]), float(q[1]), float(q[2]), float(g[0]), float(g[1]),
+                              float(g[2]), float(tol), int(max_iter), int(max_halvings), p,
+                              np.empty((3, 3)))
+    return FKResult(p, int(it), float(res), bool(ok))
+
+
+def forward_kinematics(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
+                       max_halvings: int = 12) -> np.ndarray:
+    """End-effector position for actuated angles ``q`` (no closed form exists).
+
+    Solves ``inverse_kinematics(p) = q`` by Newton-Raphson with the analytic Jacobian
+    (FALCON.md section 4), warm-started from ``guess`` (the previous sample in a loop).
+
+    Parameters
+    ----------
+    q : array-like, shape (3,)
+        Actuated angles theta1 (rad).
+    guess : array-like, shape (3,), optional
+        Starting point (m); default the mid-workspace point :data:`HOME`. An unreachable
+        guess falls back to :data:`HOME`.
+    tol : float
+        Stop when the Newton correction is at most ``tol`` metres in every axis.
+    max_iter : int
+        Iteration limit.
+    max_halvings : int
+        How often a step may be halved when it leaves the reach or raises the residual.
+
+    Returns
+    -------
+    p : ndarray, shape (3,)
+
+    Raises
+    ------
+    ConvergenceError
+        If no point within ``tol`` was found; carries the residual and iteration count.
+    """
+    r = forward_kinematics_result(q, guess, tol=tol, max_iter=max_iter, max_halvings=max_halvings)
+    if not r.converged:
+        raise ConvergenceError(
+            f"forward kinematics did not converge for q = ({q[0]:.6g}, {q[1]:.6g}, {q[2]:.6g}) rad"
+            " (the angles may not belong to any reachable point)",
+            r.residual, r.iterations)
+    return r.p
+
+
+# --------------------------------------------------------------------------------------
+# encoders and workspace
+def ticks_to_angles(ticks) -> np.ndarray:
+    """Encoder counts to actuated angles (rad), FALCON.md section 5; any shape."""
+    t = np.asarray(ticks)
+    if not np.issubdtype(t.dtype, np.number):
+        raise InputError(f"ticks must be numeric, got dtype {t.dtype}")
+    return _OFFSET_RAD + _RAD_PER_TICK * t.astype(float)
+
+
+def angles_to_ticks(q) -> np.ndarray:
+    """Actuated angles (rad) to the nearest encoder counts (int64); any shape."""
+    q = np.asarray(q, dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise InputError("q must be finite")
+    return np.rint((q - _OFFSET_RAD) / _RAD_PER_TICK).astype(np.int64)
+
+
+_MARGIN_DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+
+
+def in_workspace(p, margin: float = 0.002) -> bool | np.ndarray:
+    """Whether ``p`` is reachable with a safety margin.
+
+    A point passes when it lies inside :data:`WORKSPACE_BOX` shrunk by ``margin`` and the
+    legs reach it and the six points ``margin`` away along each axis without a singular
+    pose. Returns a bool for one point, a bool array of shape (...) for a batch.
+    """
+    p = _as_points(p)
+    if margin < 0:
+        raise InputError(f"margin must be non-negative, got {margin!r}")
+    pts = p[..., None, :] + margin * _MARGIN_DIRS if margin > 0 else p[..., None, :]
+    ok = np.ones(p.shape[:-1], dtype=bool)
+    for axis, (lo, hi) in enumerate(WORKSPACE_BOX):
+        ok &= (p[..., axis] >= lo + margin) & (p[..., axis] <= hi - margin)
+    ok &= _reachable(pts).all(axis=-1)
+    return bool(ok) if ok.ndim == 0 else ok
