@@ -12,9 +12,10 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from _harness import pin_one_core  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
+
+from _harness import pin_one_core  # noqa: E402
 
 
 def main(argv: list[str]) -> int:

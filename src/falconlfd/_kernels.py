@@ -34,7 +34,7 @@ if os.environ.get("FALCONLFD_JIT", "1") != "0":
     try:
         import numba
 
-        def jit(fn):  # noqa: F811 - the compiled variant of the decorator
+        def jit(fn):
             return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
 
         JIT = True

@@ -50,8 +50,21 @@ import numpy as np
 
 from .errors import ConvergenceError, InputError, UnreachableError
 from .geometry import (
-    _A, _B, _C, _CP, _DE, _F, _R, _S, _SINGULAR, _SP, ENCODER_DEG_PER_TICK, ENCODER_OFFSET_DEG,
-    GEOMETRY, HOME, Geometry,
+    _A,
+    _B,
+    _C,
+    _CP,
+    _DE,
+    _F,
+    _R,
+    _S,
+    _SINGULAR,
+    _SP,
+    ENCODER_DEG_PER_TICK,
+    ENCODER_OFFSET_DEG,
+    GEOMETRY,
+    HOME,
+    Geometry,
 )
 
 __all__ = [

@@ -1,0 +1,43 @@
+"""Atomic file writing: a crash never leaves a half-written file in place."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pathlib
+import tempfile
+from collections.abc import Iterator
+
+__all__ = ["atomic_path"]
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically.
+
+    Write the whole file to the yielded path (with h5py, numpy, open(...)); when the block
+    ends without an exception the file is fsync'd and renamed over ``path`` (``os.replace``
+    is atomic on POSIX within one file system). On an exception the temporary file is
+    removed and ``path`` is left as it was.
+    """
+    target = pathlib.Path(path)
+    parent = target.parent if str(target.parent) else pathlib.Path(".")
+    if not parent.is_dir():
+        raise FileNotFoundError(f"{target}: directory {parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    os.close(fd)
+    tmp_path = pathlib.Path(tmp)
+    try:
+        yield tmp_path
+        with open(tmp_path, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp_path, target)
+        with contextlib.suppress(OSError):  # make the rename itself durable
+            dfd = os.open(parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
