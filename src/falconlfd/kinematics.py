@@ -308,7 +308,7 @@ class FKResult:
     converged: bool
 
 
-def _check_fk_args(q, guess, tol, max_iter, max_halvings):
+def _check_fk_args(q, guess, tol, max_iter, max_halvings, continuation_steps=0):
     q = np.asarray(q, dtype=float)
     if q.shape != (3,):
         raise InputError(f"q must have shape (3,), got shape {q.shape}")
@@ -326,28 +326,45 @@ def _check_fk_args(q, guess, tol, max_iter, max_halvings):
         raise InputError(f"max_iter must be at least 1, got {max_iter!r}")
     if int(max_halvings) < 0:
         raise InputError(f"max_halvings must be non-negative, got {max_halvings!r}")
+    if int(continuation_steps) < 0:
+        raise InputError(f"continuation_steps must be non-negative, got {continuation_steps!r}")
     return q, g
 
 
 def forward_kinematics_result(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
-                              max_halvings: int = 12) -> FKResult:
+                              max_halvings: int = 12, continuation_steps: int = 8) -> FKResult:
     """Forward kinematics by damped Newton-Raphson, reporting iterations and residual.
 
     Same arguments as :func:`forward_kinematics`; never raises on non-convergence (look at
-    ``converged``).
+    ``converged``). ``iterations`` counts every Newton iteration, retries included.
     """
-    q, g = _check_fk_args(q, guess, tol, max_iter, max_halvings)
+    q, g = _check_fk_args(q, guess, tol, max_iter, max_halvings, continuation_steps)
     from . import _kernels
 
     p = np.empty(3)
+    J = np.empty((3, 3))
+    args = (float(tol), int(max_iter), int(max_halvings), p, J)
     it, res, ok = _kernels.fk(float(q[0]), float(q[1]), float(q[2]), float(g[0]), float(g[1]),
-                              float(g[2]), float(tol), int(max_iter), int(max_halvings), p,
-                              np.empty((3, 3)))
+                              float(g[2]), *args)
+    if not ok and continuation_steps > 0:
+        # Far from the guess Newton can stall at the edge of the reach; follow the straight
+        # joint-space path from the mid-workspace pose instead, solving each point warm.
+        q_home = inverse_kinematics(HOME)
+        x, y, z = HOME
+        total = it
+        for lam in np.linspace(0.0, 1.0, int(continuation_steps) + 1)[1:]:
+            qi = q_home + lam * (q - q_home)
+            it, res, ok = _kernels.fk(float(qi[0]), float(qi[1]), float(qi[2]), x, y, z, *args)
+            total += it
+            if not ok:
+                break
+            x, y, z = float(p[0]), float(p[1]), float(p[2])
+        it = total
     return FKResult(p, int(it), float(res), bool(ok))
 
 
 def forward_kinematics(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
-                       max_halvings: int = 12) -> np.ndarray:
+                       max_halvings: int = 12, continuation_steps: int = 8) -> np.ndarray:
     """End-effector position for actuated angles ``q`` (no closed form exists).
 
     Solves ``inverse_kinematics(p) = q`` by Newton-Raphson with the analytic Jacobian
@@ -366,6 +383,9 @@ def forward_kinematics(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
         Iteration limit.
     max_halvings : int
         How often a step may be halved when it leaves the reach or raises the residual.
+    continuation_steps : int
+        When Newton fails from ``guess``, retry along the straight joint-space path from
+        the mid-workspace pose in this many warm-started stages (0 disables the retry).
 
     Returns
     -------
@@ -376,7 +396,8 @@ def forward_kinematics(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
     ConvergenceError
         If no point within ``tol`` was found; carries the residual and iteration count.
     """
-    r = forward_kinematics_result(q, guess, tol=tol, max_iter=max_iter, max_halvings=max_halvings)
+    r = forward_kinematics_result(q, guess, tol=tol, max_iter=max_iter, max_halvings=max_halvings,
+                                  continuation_steps=continuation_steps)
     if not r.converged:
         raise ConvergenceError(
             f"forward kinematics did not converge for q = ({q[0]:.6g}, {q[1]:.6g}, {q[2]:.6g}) rad"

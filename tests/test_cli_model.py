@@ -1,0 +1,22 @@
+"""CLI basics: the walkthrough runs; misuse exits 2 without a traceback."""
+
+from __future__ import annotations
+
+from falconlfd.cli import main
+
+
+def test_walkthrough_runs(capsys):
+    assert main(["walkthrough"]) == 0
+    out = capsys.readouterr().out
+    assert "0.282533" in out and "Holding torque" in out
+
+
+def test_unknown_command_exits_2(capsys):
+    assert main(["no-such-command"]) == 2
+    err = capsys.readouterr().err
+    assert "No such command" in err and "Traceback" not in err
+
+
+def test_help_exits_0(capsys):
+    assert main(["--help"]) == 0
+    assert "walkthrough" in capsys.readouterr().out
