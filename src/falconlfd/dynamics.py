@@ -63,6 +63,7 @@ __all__ = [
     "joint_regressor",
     "cartesian_regressor",
     "PARAMETER_NAMES",
+    "params_vector",
 ]
 
 #: Order of the parameter vector ``theta`` of the regressors.
@@ -135,6 +136,13 @@ class CartesianModel(NamedTuple):
     S_x: np.ndarray  #: (3, 3) velocity term, multiplies x_dot
     D_x: np.ndarray  #: (3,) dry friction force
     G_x: np.ndarray  #: (3,) gravity force
+
+
+def params_vector(p: DynamicParameters) -> np.ndarray:
+    """Parameters packed for the kernels: c_m, c_I, c_d, c_s, m, g, and
+    sin(phi_i) for i = 1..3, and varphi."""
+    return np.array([p.c_m, p.c_I, p.c_d, p.c_s, p.m, p.g, math.sin(p.phi[0]), math.sin(p.phi[1]),
+                     math.sin(p.phi[2]), p.varphi])
 
 
 def gravity_vector(params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:

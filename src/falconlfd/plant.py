@@ -48,6 +48,13 @@ class Reading:
         Grip buttons bitmask (0x1, 0x2, 0x4, 0x8).
     homed : bool
         Whether all three axes are homed (encoder counts are meaningful only then).
+    q : tuple of 3 float, optional
+        Joint angles (rad) when the plant measures them more finely than encoder ticks (an
+        ideal simulated sensor). None for real encoders: then q comes from ``ticks``.
+    qd : tuple of 3 float, optional
+        Joint rates (rad/s) when the plant has rate sensors (the gyroscopes the paper's
+        conclusion proposes, or an ideal simulated sensor); None otherwise, and the
+        controller estimates them.
     truth : dict, optional
         Ground truth a simulated plant can expose for logging and tests (``x``, ``v``,
         ``payload`` ...). Controllers must never read it.
@@ -57,6 +64,8 @@ class Reading:
     ticks: tuple[int, int, int]
     buttons: int = 0
     homed: bool = True
+    q: tuple[float, float, float] | None = None
+    qd: tuple[float, float, float] | None = None
     truth: dict[str, Any] | None = field(default=None, compare=False)
 
 

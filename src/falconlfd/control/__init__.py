@@ -3,5 +3,28 @@
 from __future__ import annotations
 
 from .base import Controller, ControllerState
+from .controllers import (
+    CONTROLLERS,
+    DEFAULT_LAMBDA,
+    AdaptiveController,
+    ComputedTorqueController,
+    ControllerError,
+    GravityCompensation,
+    PDController,
+    TrackingController,
+    make_controller,
+)
 
-__all__ = ["Controller", "ControllerState"]
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_LAMBDA",
+    "AdaptiveController",
+    "ComputedTorqueController",
+    "Controller",
+    "ControllerError",
+    "ControllerState",
+    "GravityCompensation",
+    "PDController",
+    "TrackingController",
+    "make_controller",
+]

@@ -1,0 +1,329 @@
+r"""The controllers: adaptive (the paper's), computed torque, PD, and gravity compensation.
+
+All four implement :class:`~falconlfd.control.base.Controller` and see only what a real
+Falcon reports: encoder ticks (or ``Reading.q``/``Reading.qd`` when a plant has finer
+sensors). Each step: angles from ticks, joint rates from the velocity estimator
+(:mod:`falconlfd.estimation`), position by warm-started forward kinematics, Cartesian
+velocity :math:`\dot x = J^{-1}\dot q`, then the control law of
+:mod:`falconlfd.control.laws`.
+
+Gains and their justification (docs/control.md has the full argument):
+
+* ``K_d = 20 I``, ``k = 500``, ``gamma_hat(0) = 0.5``: the paper's values.
+* ``m_bar = 2 m = 972`` (mass units, about 97 g): with it the paper's ``gamma_hat(0) = 0.5``
+  is exactly the identified unloaded effector (Table 1's m = 486), and gamma in [0, 1]
+  spans payloads from -49 g to +49 g around it, enough for the toys of the experiment
+  (40 g) while keeping the estimate's range, and so the worst-case feedforward error,
+  bounded.
+* ``Lambda``: the bandwidth of the sliding variable. Larger Lambda means smaller position
+  error for the same s, but multiplies position quantisation (0.04 mm a tick) into s and
+  the update law. See :data:`DEFAULT_LAMBDA`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..dynamics import PAPER_PARAMETERS, DynamicParameters, params_vector
+from ..errors import FalconError, InputError
+from ..estimation import VelocityEstimator
+from ..kinematics import _OFFSET_RAD, _RAD_PER_TICK, forward_kinematics
+from ..plant import Reading
+from . import laws
+from .base import ControllerState
+
+__all__ = [
+    "ControllerError",
+    "TrackingController",
+    "AdaptiveController",
+    "ComputedTorqueController",
+    "PDController",
+    "GravityCompensation",
+    "make_controller",
+    "CONTROLLERS",
+    "DEFAULT_LAMBDA",
+]
+
+#: Default Lambda (1/s) for every axis; see docs/control.md for the trade-off measured.
+DEFAULT_LAMBDA = 60.0
+#: Names accepted by :func:`make_controller`.
+CONTROLLERS = ("adaptive", "computed_torque", "pd", "gravity")
+
+_FRICTION_MODES = {"none": 0, "desired": 1, "estimated": 2, "exact": 3, "reference": 4}
+_LAWS = {"consistent": 0, "paper": 1}
+
+
+class ControllerError(FalconError, RuntimeError):
+    """A controller could not compute a torque (forward kinematics failed, singular pose)."""
+
+
+def _diag3(value, name: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy() if np.ndim(value) <= 1 else None
+    if arr is None or arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise InputError(f"{name} must be a non-negative number or 3 numbers (a diagonal), got {value!r}")
+    return arr
+
+
+class _Measured:
+    """Shared measurement pipeline: ticks -> q -> (x, v, J, J_dot) with a velocity estimator."""
+
+    def __init__(self, params: DynamicParameters, estimator: str | VelocityEstimator, fk_tol: float,
+                 dt: float) -> None:
+        if not (fk_tol > 0):
+            raise InputError(f"fk_tol must be positive, got {fk_tol!r}")
+        if not (0 < dt <= 0.1):
+            raise InputError(f"dt must be in (0, 0.1] s, got {dt!r}")
+        self.params = params
+        self._P = params_vector(params)
+        if not isinstance(estimator, VelocityEstimator):
+            estimator = VelocityEstimator(estimator)
+        self.estimator = estimator
+        self.fk_tol = float(fk_tol)
+        self.dt = float(dt)
+        self.state = ControllerState()
+        self._q = np.empty(3)
+        self._x = np.empty(3)
+        self._v = np.empty(3)
+        self._J = np.empty((3, 3))
+        self._Jd = np.empty((3, 3))
+        self._guess = np.empty(3)
+        self._t_prev = math.nan
+
+    def _angles(self, r: Reading) -> np.ndarray:
+        if r.q is not None:
+            self._q[:] = r.q
+        else:
+            tk = r.ticks
+            self._q[0] = _OFFSET_RAD + _RAD_PER_TICK * tk[0]
+            self._q[1] = _OFFSET_RAD + _RAD_PER_TICK * tk[1]
+            self._q[2] = _OFFSET_RAD + _RAD_PER_TICK * tk[2]
+        return self._q
+
+    def reset(self, reading: Reading) -> None:
+        q = self._angles(reading)
+        try:
+            self._guess[:] = forward_kinematics(q)
+        except FalconError as exc:
+            raise ControllerError(f"cannot locate the grip from the encoders at reset: {exc}") from exc
+        self.estimator.reset()
+        self._t_prev = math.nan
+        self.state = ControllerState(t=reading.t, x=self._guess.copy(), v=np.zeros(3))
+
+    def _measure(self, r: Reading) -> float:
+        """Update x, v, J, J_dot from the reading; return the time step since the last one."""
+        q = self._angles(r)
+        qd = self.estimator.update(r.t, q, r.qd)
+        if not laws.measure(q, qd, self._guess, self.fk_tol, self._x, self._v, self._J, self._Jd):
+            raise ControllerError(f"forward kinematics failed at t = {r.t:.3f} s for ticks {r.ticks} "
+                                  "(grip outside the reach, or encoders not homed)")
+        self._guess[:] = self._x
+        h = r.t - self._t_prev
+        self._t_prev = r.t
+        if not (0.0 < h < 5.0 * self.dt):
+            h = self.dt
+        st = self.state
+        st.t = r.t
+        st.x = self._x.copy()
+        st.v = self._v.copy()
+        return h
+
+
+class TrackingController(_Measured):
+    """Inverse-dynamics tracking law with an optional adaptive payload estimate.
+
+    Parameters
+    ----------
+    params : DynamicParameters
+        The controller's nominal model (Table 1 by default).
+    Lambda : float or (3,)
+        Diagonal of Lambda (1/s).
+    K_d : float or (3,)
+        Diagonal of K_d (count s/m^2... force per speed, in the model's units).
+    k : float
+        Adaptation constant of the Lyapunov function (larger is slower).
+    gamma0 : float
+        Initial payload estimate gamma_hat(0) in [0, 1].
+    m_bar : float, optional
+        Largest mass m can have; default ``2 * params.m``.
+    adapt : bool
+        Whether gamma_hat is adapted (False: computed torque at ``gamma0``).
+    law : {"consistent", "paper"}
+        The update law: the one the Lyapunov proof supports (default) or the paper's
+        printed eq. (14).
+    friction : {"desired", "estimated", "exact", "none"}
+        Friction compensation source (see :mod:`falconlfd.control.laws`).
+    friction_eps : float
+        Joint rate (rad/s) of the tanh smoothing of the friction compensation.
+    estimator : str or VelocityEstimator
+        Joint-rate estimator ("foaw", "difference", "exact").
+    dt : float
+        Nominal control period (s), used for the first step and after a gap.
+    fk_tol : float
+        Forward kinematics tolerance (m).
+    """
+
+    name = "tracking"
+
+    def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, Lambda=DEFAULT_LAMBDA, K_d=20.0,
+                 k: float = 500.0, gamma0: float = 0.5, m_bar: float | None = None, adapt: bool = True,
+                 law: str = "consistent", friction: str = "desired", friction_eps: float = 0.05,
+                 estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
+                 fk_tol: float = 1e-10) -> None:
+        super().__init__(params, estimator, fk_tol, dt)
+        self.Lambda = _diag3(Lambda, "Lambda")
+        self.K_d = _diag3(K_d, "K_d")
+        if not (k > 0 and math.isfinite(k)):
+            raise InputError(f"adaptation constant k must be positive, got {k!r}")
+        if not (0.0 <= gamma0 <= 1.0):
+            raise InputError(f"gamma0 must be in [0, 1], got {gamma0!r}")
+        self.m_bar = 2.0 * params.m if m_bar is None else float(m_bar)
+        if not (self.m_bar > 0 and math.isfinite(self.m_bar)):
+            raise InputError(f"m_bar must be positive, got {m_bar!r}")
+        if law not in _LAWS:
+            raise InputError(f"update law must be 'consistent' or 'paper', got {law!r}")
+        if friction not in _FRICTION_MODES:
+            raise InputError(f"friction compensation must be one of {', '.join(_FRICTION_MODES)}, "
+                             f"got {friction!r}")
+        if not (friction_eps > 0):
+            raise InputError(f"friction_eps must be positive, got {friction_eps!r}")
+        self.k = float(k)
+        self.gamma0 = float(gamma0)
+        self.adapt = bool(adapt)
+        self.law = law
+        self._law = _LAWS[law]
+        self.friction = friction
+        self._fmode = _FRICTION_MODES[friction]
+        self.friction_eps = float(friction_eps)
+        self.gamma_hat = self.gamma0
+        self._e = np.empty(3)
+        self._s = np.empty(3)
+        self._tau = np.empty(3)
+
+    @property
+    def m_hat(self) -> float:
+        """The mass the law uses now, gamma_hat * m_bar."""
+        return self.gamma_hat * self.m_bar
+
+    def reset(self, reading: Reading) -> None:
+        super().reset(reading)
+        self.gamma_hat = self.gamma0
+        self.state.gamma_hat = self.gamma_hat
+        self.state.m_hat = self.m_hat
+
+    def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
+        h = self._measure(reading)
+        ok, reg_r, reg_d, s_y = laws.tracking_step(
+            self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
+            self.m_hat, self._fmode, self.friction_eps, self.estimator.qd, self._e, self._s, self._tau)
+        if not ok:
+            raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")
+        if self.adapt:
+            if self._law == 0:  # consistent form: -(m_bar / k) s^T (x_ddot_r + g)
+                rate = -(self.m_bar / self.k) * reg_r
+            else:  # paper eq. (14) as printed: -(1 / k) s^T (m_bar x_ddot_d + g)
+                rate = -(self.m_bar * reg_d + self.params.g * s_y) / self.k
+            self.gamma_hat = min(1.0, max(0.0, self.gamma_hat + h * rate))  # projection onto [0, 1]
+        st = self.state
+        st.e = self._e.copy()
+        st.s = self._s.copy()
+        st.tau = self._tau.copy()
+        st.gamma_hat = self.gamma_hat
+        st.m_hat = self.m_hat
+        return st.tau
+
+
+class AdaptiveController(TrackingController):
+    """The paper's Lyapunov-based adaptive tracking controller (consistent form)."""
+
+    name = "adaptive"
+
+
+class ComputedTorqueController(TrackingController):
+    """The same law with the mass fixed at the nominal value (no adaptation): the baseline."""
+
+    name = "computed_torque"
+
+    def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, **options) -> None:
+        options.setdefault("m_bar", 2.0 * params.m)
+        m_bar = options["m_bar"]
+        options.setdefault("gamma0", params.m / m_bar)
+        options["adapt"] = False
+        super().__init__(params, **options)
+
+
+class PDController(_Measured):
+    """PD with gravity compensation at nominal mass: tau = c_m b(q) + J^-T (m g - K_p e - K_v e_dot).
+
+    Default gains: K_p = 4e5 counts/m^2 (force per metre in the model's units; a 40 g toy
+    sags about 10 mm), K_v = 4e3, on top of the drive's own viscous damping
+    c_d J^T J (about 3e4).
+    """
+
+    name = "pd"
+
+    def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, K_p=4.0e5, K_v=4.0e3,
+                 estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
+                 fk_tol: float = 1e-10) -> None:
+        super().__init__(params, estimator, fk_tol, dt)
+        self.K_p = _diag3(K_p, "K_p")
+        self.K_v = _diag3(K_v, "K_v")
+        self._e = np.empty(3)
+        self._s = np.empty(3)
+        self._tau = np.empty(3)
+
+    def reset(self, reading: Reading) -> None:
+        super().reset(reading)
+        self.state.m_hat = self.params.m
+
+    def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
+        self._measure(reading)
+        if not laws.pd_step(self._q, self._x, self._v, self._J, x_d, xd_d, self._P, self.K_p, self.K_v,
+                            self.params.m, self._e, self._s, self._tau):
+            raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")
+        st = self.state
+        st.e = self._e.copy()
+        st.s = self._s.copy()
+        st.tau = self._tau.copy()
+        st.m_hat = self.params.m
+        return st.tau
+
+
+class GravityCompensation(_Measured):
+    """Holds the effector's weight at nominal mass and ignores the reference (record mode)."""
+
+    name = "gravity"
+
+    def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *,
+                 estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
+                 fk_tol: float = 1e-10) -> None:
+        super().__init__(params, estimator, fk_tol, dt)
+        self._tau = np.empty(3)
+
+    def reset(self, reading: Reading) -> None:
+        super().reset(reading)
+        self.state.m_hat = self.params.m
+
+    def step(self, reading: Reading, x_d=None, xd_d=None, xdd_d=None) -> np.ndarray:
+        self._measure(reading)
+        if not laws.gravity_step(self._q, self._J, self._P, self.params.m, self._tau):
+            raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s")
+        self.state.tau = self._tau.copy()
+        return self.state.tau
+
+
+_CLASSES = {"adaptive": AdaptiveController, "computed_torque": ComputedTorqueController, "pd": PDController,
+            "gravity": GravityCompensation}
+
+
+def make_controller(name: str, params: DynamicParameters = PAPER_PARAMETERS, **options):
+    """A controller by name: ``"adaptive"``, ``"computed_torque"``, ``"pd"`` or ``"gravity"``."""
+    try:
+        cls = _CLASSES[name]
+    except KeyError:
+        raise InputError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}") from None
+    try:
+        return cls(params, **options)
+    except TypeError as exc:
+        raise InputError(f"controller {name!r}: {exc}") from None

@@ -1,0 +1,130 @@
+r"""Control laws as loop kernels (compiled with numba when available).
+
+Adaptive tracking law, consistent form (FALCON.md section 7; paper eq. 6-16):
+
+.. math::
+    e = x - x_d, \quad s = \dot e + \Lambda e, \quad
+    \dot x_r = \dot x_d - \Lambda e, \quad \ddot x_r = \ddot x_d - \Lambda \dot e
+
+    F = \hat M_x \ddot x_r + S_x \dot x_r + \hat G_x + D_x - K_d s, \qquad
+    \tau = J^{-T} F
+
+    \dot{\hat\gamma} = -\frac{\bar m}{k} s^T (\ddot x_r + g), \quad \hat\gamma \in [0, 1]
+
+with :math:`\hat M_x = c_I J^T J + \hat m I`, :math:`\hat G_x = c_m J^T b(q) + \hat m g`,
+:math:`\hat m = \hat\gamma \bar m` and :math:`b_i(q) = \sin\phi_i \sin(q_i + \varphi)`.
+Because every term but the mass ones is :math:`J^T` times a joint vector, the torque is
+computed in joint form with a single 3x3 solve:
+
+.. math::
+    \tau = c_I (J \ddot x_r + \dot J \dot x_r) + c_d J \dot x_r + c_m b(q) + c_s \sigma
+           + J^{-T} (\hat m (\ddot x_r + g) - K_d s).
+
+The paper prints :math:`\tau = J^T[\dots]` (eq. 9), which contradicts its eq. (1) and (4),
+and the update law as :math:`-(1/k) s^T (\bar m \ddot x_d + g)` (eq. 14), which drops
+:math:`\bar m` on g and the :math:`-\Lambda\dot e` term; the latter is available as
+``law = 1`` for comparison.
+
+Friction compensation :math:`\sigma` (a joint vector times :math:`c_s`) must not chatter on
+quantised velocity: mode 1 (default) takes the sign of the *desired* joint rate
+:math:`J \dot x_d` (noise-free), smoothed as :math:`\tanh(\dot q_d / \varepsilon)`; mode 2
+the estimated rate, smoothed the same way; mode 3 the exact sign of the estimated rate
+(for ideal-plant checks); mode 0 none.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import _kernels as K
+
+__all__ = ["tracking_step", "pd_step", "gravity_step", "measure"]
+
+
+@K.jit
+def measure(q, qd, guess, tol, x, v, J, Jd):
+    """Position from angles by warm-started FK, velocity ``v = J^-1 qd``, and J, J_dot at
+    (x, v). Returns False when FK fails or the pose is singular."""
+    it, res, ok = K.fk(q[0], q[1], q[2], guess[0], guess[1], guess[2], tol, 20, 8, x, J)
+    if not ok:
+        return False
+    # J from FK is at the last iterate, within tol of x: good for the rate map
+    if not K.solve3(J, qd[0], qd[1], qd[2], v):
+        return False
+    return K.jdot(x[0], x[1], x[2], v[0], v[1], v[2], J, Jd)
+
+
+@K.jit
+def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, m_hat, fric_mode, eps, qd_est,
+                  e, s, tau):
+    """Torque of the inverse-dynamics tracking law into ``tau``; also writes e and s.
+
+    ``P`` is the parameter vector of :func:`falconlfd.sim.params_vector` (nominal model),
+    ``Lam`` and ``Kd`` the diagonals of Lambda and K_d. Returns ``(ok, reg_r, reg_d, s_y)``:
+    ``reg_r = s^T (x_ddot_r + g)`` (the consistent update law's regressor), and
+    ``reg_d = s^T x_ddot_d`` and ``s_y = s^T [0, g, 0] / g`` for the paper's printed law.
+    """
+    c_m, c_I, c_d, c_s, g = P[0], P[1], P[2], P[3], P[5]
+    xr_d = np.empty(3)
+    xr_dd = np.empty(3)
+    for i in range(3):
+        e[i] = x[i] - x_d[i]
+        ed = v[i] - xd_d[i]
+        s[i] = ed + Lam[i] * e[i]
+        xr_d[i] = xd_d[i] - Lam[i] * e[i]
+        xr_dd[i] = xdd_d[i] - Lam[i] * ed
+    # Cartesian part through J^-T: m_hat (x_ddot_r + g) - K_d s
+    fx = m_hat * xr_dd[0] - Kd[0] * s[0]
+    fy = m_hat * (xr_dd[1] + g) - Kd[1] * s[1]
+    fz = m_hat * xr_dd[2] - Kd[2] * s[2]
+    if not K.solve3T(J, fx, fy, fz, tau):
+        return False, 0.0, 0.0, 0.0
+    for i in range(3):
+        jxdd = J[i, 0] * xr_dd[0] + J[i, 1] * xr_dd[1] + J[i, 2] * xr_dd[2]
+        jdxd = Jd[i, 0] * xr_d[0] + Jd[i, 1] * xr_d[1] + Jd[i, 2] * xr_d[2]
+        jxd = J[i, 0] * xr_d[0] + J[i, 1] * xr_d[1] + J[i, 2] * xr_d[2]
+        tau[i] += c_I * (jxdd + jdxd) + c_d * jxd + c_m * P[6 + i] * math.sin(q[i] + P[9])
+        if fric_mode == 1:
+            w = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
+            tau[i] += c_s * math.tanh(w / eps)
+        elif fric_mode == 2:
+            tau[i] += c_s * math.tanh(qd_est[i] / eps)
+        elif fric_mode == 3:
+            w = qd_est[i]
+            tau[i] += c_s * (1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0))
+        elif fric_mode == 4:
+            tau[i] += c_s * math.tanh(jxd / eps)
+    # regressors of the two update laws
+    reg_r = s[0] * xr_dd[0] + s[1] * (xr_dd[1] + g) + s[2] * xr_dd[2]
+    reg_d = s[0] * xdd_d[0] + s[1] * xdd_d[1] + s[2] * xdd_d[2]
+    return True, reg_r, reg_d, s[1]
+
+
+@K.jit
+def pd_step(q, x, v, J, x_d, xd_d, P, Kp, Kv, m_nom, e, s, tau):
+    """PD with gravity compensation at nominal mass: tau = c_m b(q) + J^-T (m g - Kp e - Kv e_dot)."""
+    c_m, g = P[0], P[5]
+    f = np.empty(3)
+    for i in range(3):
+        e[i] = x[i] - x_d[i]
+        ed = v[i] - xd_d[i]
+        s[i] = math.nan
+        f[i] = -Kp[i] * e[i] - Kv[i] * ed
+    f[1] += m_nom * g
+    if not K.solve3T(J, f[0], f[1], f[2], tau):
+        return False
+    for i in range(3):
+        tau[i] += c_m * P[6 + i] * math.sin(q[i] + P[9])
+    return True
+
+
+@K.jit
+def gravity_step(q, J, P, m_nom, tau):
+    """Gravity compensation at nominal mass (record mode): tau = c_m b(q) + J^-T m g."""
+    if not K.solve3T(J, 0.0, m_nom * P[5], 0.0, tau):
+        return False
+    for i in range(3):
+        tau[i] += P[0] * P[6 + i] * math.sin(q[i] + P[9])
+    return True
