@@ -1,0 +1,533 @@
+r"""The emulated Falcon: a byte-level fake of the Falcon's FTDI link, with physics behind it.
+
+:class:`EmulatedFalconLink` implements :class:`~.transport.Transport` at the level of
+pyftdi's ``read_data``/``write_data`` (payload bytes; the two FTDI modem-status bytes of
+each USB IN transfer are pyftdi's business and are not emulated). It is a small state
+machine that behaves like the device:
+
+* **loader** (after power-up, and after every DTR low-to-high edge, which resets the
+  microcontroller): at 9600 baud with DTR high it answers ``0A 43 0D`` with
+  ``0A 44 2C 0D``; then at about 140 kbaud with DTR low it answers ``'A'`` with ``'A'``
+  and enters the upload;
+* **upload**: every byte is echoed; switching to the normal baud rate boots the image
+  (an image of implausible size "crashes": the device stays silent);
+* **firmware**: every well-formed 16-byte command packet (at the normal baud rate) is
+  applied for one control period to the simulator (:class:`falconlfd.sim.FalconSimulator`,
+  the torque converted back to model counts with the same constants as
+  :func:`falconlfd.units.model_to_firmware`) and answered with a status packet: the
+  simulator's quantised encoder counts, the grip buttons and the homed flags.
+
+Before homing, the encoder counts are relative to the power-up pose (as a real Falcon's
+counters are); in homing mode the axes report homed one after another (after
+``homing_time``, a stand-in for the pull-out-push-in the user performs) and from then on
+counts are absolute.
+
+Faults can be injected at any time (:meth:`EmulatedFalconLink.inject`, or scheduled in
+simulated time with :meth:`EmulatedFalconLink.schedule`): dropped replies, corrupted
+replies (bad frame, bad nibble, truncated, junk), a stalled link, an unplug, a loader that
+fails its handshake, a corrupted upload echo. Every command received is kept in
+:attr:`EmulatedFalconLink.commands`, so tests can check what went over the wire.
+
+For recording, a scripted hand moves the grip (:func:`scripted_session`: by default the
+scripted demonstrator's reach, pressing the start and stop buttons around it;
+:func:`hand_from_file` follows a stored trajectory instead).
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..units import FIRMWARE_SIGN
+from .errors import DeviceDisconnectedError, TransportError
+from .firmware import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE, dummy_firmware
+from .protocol import (
+    HOMING_MODE,
+    LOADER_BAUD,
+    LOADER_PROBE,
+    LOADER_REPLY,
+    LOADER_START,
+    NORMAL_BAUD,
+    UPLOAD_BAUD,
+    PacketReader,
+    _unpack3,
+    encode_status,
+)
+
+__all__ = [
+    "EmulatedFalconLink",
+    "Command",
+    "emulated_falcon",
+    "scripted_session",
+    "hand_from_file",
+    "PAPER_REACH",
+    "FAULTS",
+]
+
+#: The paper's demonstration (FALCON.md section 8): start and end points (m).
+PAPER_REACH = ((0.005, -0.052, 0.108), (0.0, 0.05, 0.14))
+#: Faults :meth:`EmulatedFalconLink.inject` knows.
+FAULTS = ("drop", "corrupt", "stall", "unstall", "unplug", "fail_handshake", "corrupt_echo", "power_cycle")
+_CORRUPT_MODES = ("frame", "nibble", "truncate", "junk")
+
+
+def _near(baud: int, nominal: int, tol: float = 0.05) -> bool:
+    return abs(baud - nominal) <= tol * nominal
+
+
+@dataclass(frozen=True)
+class Command:
+    """One command packet as the emulated device received it.
+
+    Attributes
+    ----------
+    index : int
+        Running number of valid command packets since power-up.
+    forces : tuple of 3 int
+        Firmware motor commands.
+    info : int
+        LED bits | homing mode.
+    t : float
+        Simulated time when it arrived (s).
+    """
+
+    index: int
+    forces: tuple[int, int, int]
+    info: int
+    t: float
+
+    @property
+    def zero(self) -> bool:
+        """Whether this command is zero torque."""
+        return self.forces == (0, 0, 0)
+
+
+class EmulatedFalconLink:
+    """A Falcon behind an FTDI chip, emulated byte by byte; implements the transport.
+
+    Parameters
+    ----------
+    sim : Plant, optional
+        The physics; default ``FalconSimulator(seed=seed)``. It is reset at power-up at
+        ``p0``.
+    p0 : array-like, shape (3,), optional
+        Where the grip rests at power-up (default the simulator's default).
+    realtime : bool
+        Behave like a wire in wall-clock time: a read that finds no data waits for its
+        timeout. False returns at once (virtual time, for fast tests).
+    hand : callable, optional
+        ``hand(t) -> (3,)`` moves the grip kinematically (simulated time; see
+        :meth:`FalconSimulator.set_hand`); None: the motors and gravity move it.
+    buttons : callable, optional
+        ``buttons(t) -> int``: grip buttons pressed at simulated time ``t``.
+    homed : bool
+        Start with all axes homed (as after a previous session).
+    homing_time : float
+        Seconds of homing mode after which the last axis reports homed.
+    handshake : bool
+        False: the loader never answers its handshake.
+    firmware_loaded : bool
+        Start with the firmware running (no upload needed).
+    expected_image : bytes, optional
+        If given, only this exact image boots.
+    hold_until_homed : bool
+        Until homing is done, the (emulated) user's hand holds the grip still at its
+        power-up pose; afterwards the grip is free (or follows ``hand``).
+    history : int
+        How many received commands :attr:`commands` keeps.
+    seed : int, optional
+        Seeds the default simulator and the junk of corrupted packets.
+    """
+
+    def __init__(self, sim=None, *, p0=None, realtime: bool = False, hand: Callable | None = None,
+                 buttons: Callable[[float], int] | None = None, homed: bool = False,
+                 homing_time: float = 0.3, handshake: bool = True, firmware_loaded: bool = False,
+                 expected_image: bytes | None = None, hold_until_homed: bool = True,
+                 history: int = 200_000, seed: int | None = None, name: str = "emulated Falcon") -> None:
+        if sim is None:
+            from ..sim import FalconSimulator
+
+            sim = FalconSimulator(seed=seed)
+        self.sim = sim
+        self.name = name
+        self.realtime = bool(realtime)
+        self.dt = float(sim.dt)
+        self._p0 = p0
+        self._buttons = buttons
+        self.homing_time = float(homing_time)
+        self.handshake_ok = bool(handshake)
+        self.expected_image = expected_image
+        self.hold_until_homed = bool(hold_until_homed)
+        self.commands: deque[Command] = deque(maxlen=int(history))
+        self._rng = np.random.default_rng(seed)
+        # line state (what the FTDI chip was told)
+        self.baud = 9600
+        self.latency_ms = 16
+        self.dtr = False
+        self.rts = False
+        self.line_8n1 = False
+        self.closed = False
+        # faults
+        self._drop = 0
+        self._corrupt: list[str] = []
+        self._corrupt_echo = 0
+        self.stalled = False
+        self.unplugged = False
+        self._schedule: list[tuple[float, int, str, dict]] = []
+        self._sched_n = 0
+        # device state
+        self._out = bytearray()
+        self._cmd = PacketReader(max_info=0x0F)
+        self._loader_in = bytearray()
+        self.image = bytearray()
+        self.uploads = 0
+        self.handshakes = 0
+        self._hand = hand
+        self._power_up(firmware_loaded, homed)
+
+    # ---- device state --------------------------------------------------------------------
+    def _power_up(self, firmware_loaded: bool = False, homed: bool = False) -> None:
+        r = self.sim.reset() if self._p0 is None else self.sim.reset(self._p0)
+        self._rest = np.array(r.truth["x"], dtype=float) if r.truth and "x" in r.truth else None
+        self._reading = r
+        self._hold = False
+        self.mode = "firmware" if firmware_loaded else "loader"
+        self._probed = False
+        self._homed_axes = 3 if homed else 0
+        self._homing_elapsed = 0.0
+        self._offset = (0, 0, 0) if homed else tuple(int(v) for v in r.ticks)
+        self._update_hand()
+        self._n_cmd = 0
+        self._out.clear()
+        self._loader_in.clear()
+
+    @property
+    def t(self) -> float:
+        """Simulated time since power-up (s)."""
+        return float(self._reading.t)
+
+    def truth(self) -> dict:
+        """Ground truth of the last reading (a side channel for logs; not on the wire)."""
+        return self._reading.truth or {}
+
+    def set_hand(self, hand: Callable | None) -> None:
+        """Let a scripted hand move the grip (``hand(t) -> (3,)``), or release it (None)."""
+        self._hand = hand
+        self._update_hand()
+
+    def _update_hand(self) -> None:
+        """The scripted hand if any; else, until homing is done, the user's hand holds the
+        grip at its power-up pose (homing is done with a hand on the grip); else none."""
+        if self._hand is not None:
+            self.sim.set_hand(self._hand)
+            self._hold = False
+        elif self._homed_axes < 3 and self.hold_until_homed and self._rest is not None:
+            rest = self._rest.copy()
+            self.sim.set_hand(lambda t: rest)
+            self._hold = True
+        else:
+            self.sim.set_hand(None)
+            self._hold = False
+
+    def set_buttons(self, buttons: Callable[[float], int] | None) -> None:
+        """Script the grip buttons: ``buttons(t) -> int`` (simulated time), or None."""
+        self._buttons = buttons
+
+    # ---- faults --------------------------------------------------------------------------
+    def inject(self, fault: str, n: int = 1, mode: str = "frame") -> None:
+        """Inject a fault now.
+
+        ``"drop"``/``"corrupt"``: the next ``n`` replies are lost / corrupted (``mode`` one
+        of ``"frame"``, ``"nibble"``, ``"truncate"``, ``"junk"``); ``"stall"``: no reply
+        until ``"unstall"``; ``"unplug"``: every later call fails as if the cable were
+        pulled; ``"fail_handshake"``: the loader stops answering; ``"corrupt_echo"``: the
+        next ``n`` upload echoes carry a wrong byte; ``"power_cycle"``: the device restarts
+        (firmware and homing lost).
+        """
+        if fault == "drop":
+            self._drop += int(n)
+        elif fault == "corrupt":
+            if mode not in _CORRUPT_MODES:
+                raise ValueError(f"corrupt mode must be one of {_CORRUPT_MODES}, got {mode!r}")
+            self._corrupt.extend([mode] * int(n))
+        elif fault == "stall":
+            self.stalled = True
+        elif fault == "unstall":
+            self.stalled = False
+        elif fault == "unplug":
+            self.unplugged = True
+        elif fault == "fail_handshake":
+            self.handshake_ok = False
+        elif fault == "corrupt_echo":
+            self._corrupt_echo += int(n)
+        elif fault == "power_cycle":
+            self._power_up()
+        else:
+            raise ValueError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
+
+    def schedule(self, t: float, fault: str, **options) -> None:
+        """Inject ``fault`` when the simulated time reaches ``t`` (s); see :meth:`inject`."""
+        if fault not in FAULTS:
+            raise ValueError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
+        self._sched_n += 1
+        bisect.insort(self._schedule, (float(t), self._sched_n, fault, options))
+
+    def _run_schedule(self) -> None:
+        while self._schedule and self._schedule[0][0] <= self.t + 1e-12:
+            _, _, fault, options = self._schedule.pop(0)
+            self.inject(fault, **options)
+
+    def _check_plugged(self, what: str) -> None:
+        if self.unplugged:
+            raise DeviceDisconnectedError(f"{self.name}: the device is gone during {what} "
+                                          "(No such device (it may have been disconnected))")
+        if self.closed:
+            raise TransportError(f"{self.name}: the link is closed")
+
+    # ---- the transport -------------------------------------------------------------------
+    def write(self, data: bytes) -> int:
+        self._check_plugged("write")
+        data = bytes(data)
+        if self.mode == "firmware":
+            self._firmware_rx(data)
+        elif self.mode == "upload":
+            self._upload_rx(data)
+        else:
+            self._loader_rx(data)
+        return len(data)
+
+    def read(self, n: int, timeout: float) -> bytes:
+        self._check_plugged("read")
+        if not self._out:
+            if self.realtime and timeout > 0:
+                time.sleep(timeout)  # a silent device: the wire waits for its timeout
+            return b""
+        out = bytes(self._out[:n])
+        del self._out[:n]
+        return out
+
+    def set_baudrate(self, baud: int) -> int:
+        self._check_plugged("baud rate setting")
+        self.baud = int(baud)
+        if self.mode == "upload" and _near(self.baud, NORMAL_BAUD):
+            self._boot()
+        return self.baud
+
+    def set_latency_timer(self, ms: int) -> None:
+        self._check_plugged("latency setting")
+        if not 1 <= int(ms) <= 255:
+            raise TransportError(f"{self.name}: latency timer {ms} ms out of range")
+        self.latency_ms = int(ms)
+
+    def set_line_8n1(self) -> None:
+        self._check_plugged("line setting")
+        self.line_8n1 = True
+
+    def set_dtr(self, state: bool) -> None:
+        self._check_plugged("DTR setting")
+        rising = bool(state) and not self.dtr
+        self.dtr = bool(state)
+        if rising:  # DTR resets the microcontroller into its loader
+            self._reset_mcu()
+
+    def set_rts(self, state: bool) -> None:
+        self._check_plugged("RTS setting")
+        self.rts = bool(state)
+
+    def reset(self) -> None:
+        self._check_plugged("reset")
+        self._out.clear()
+
+    def purge(self) -> None:
+        self._check_plugged("purge")
+        self._out.clear()
+        self._cmd.clear()
+
+    def close(self) -> None:
+        self.closed = True
+
+    # ---- loader, upload, boot ------------------------------------------------------------
+    def _reset_mcu(self) -> None:
+        self.mode = "loader"
+        self._probed = False
+        self._loader_in.clear()
+        self.image.clear()
+
+    def _loader_rx(self, data: bytes) -> None:
+        if not self.line_8n1:
+            return
+        buf = self._loader_in
+        buf += data
+        if _near(self.baud, LOADER_BAUD) and self.dtr and not self.rts and LOADER_PROBE in buf:
+            buf.clear()
+            if self.handshake_ok:
+                self.handshakes += 1
+                self._probed = True
+                self._out += (b"\x00" if self.handshakes % 2 == 0 else b"") + LOADER_REPLY
+        elif (self._probed and _near(self.baud, UPLOAD_BAUD) and not self.dtr
+              and LOADER_START in buf):
+            buf.clear()
+            self._out += LOADER_START
+            self.mode = "upload"
+            self.image.clear()
+        elif len(buf) > 64:
+            del buf[:-8]
+
+    def _upload_rx(self, data: bytes) -> None:
+        if not _near(self.baud, UPLOAD_BAUD):
+            return
+        self.image += data
+        echo = bytearray(data)
+        if self._corrupt_echo and echo:
+            self._corrupt_echo -= 1
+            echo[len(echo) // 2] ^= 0x5A
+        self._out += echo
+
+    def _boot(self) -> None:
+        self.uploads += 1
+        img = bytes(self.image)
+        plausible = MIN_IMAGE_SIZE <= len(img) <= MAX_IMAGE_SIZE
+        if plausible and (self.expected_image is None or img == self.expected_image):
+            self.mode = "firmware"
+        else:
+            self.mode = "crashed"  # a wrong image runs nothing: the device stays silent
+        self._cmd.clear()
+
+    # ---- firmware ------------------------------------------------------------------------
+    def _firmware_rx(self, data: bytes) -> None:
+        if not _near(self.baud, NORMAL_BAUD):
+            return  # at the wrong rate the UART sees garbage
+        reader = self._cmd
+        reader.feed(data)
+        p = reader.pop()
+        while p is not None:
+            self._command(p)
+            p = reader.pop()
+
+    def _command(self, p: bytes) -> None:
+        f0, f1, f2, info = _unpack3(p)
+        self._n_cmd += 1
+        self.commands.append(Command(self._n_cmd, (f0, f1, f2), info, self.t))
+        sign = FIRMWARE_SIGN
+        r = self.sim.step(np.array((f0 * sign, f1 * sign, f2 * sign), dtype=float))
+        self._reading = r
+        self._run_schedule()
+        if info & HOMING_MODE and self._homed_axes < 3:
+            self._homing_elapsed += self.dt
+            axes = min(3, int(3 * self._homing_elapsed / max(self.homing_time, 1e-9) + 1e-9))
+            if axes > self._homed_axes:
+                self._homed_axes = axes
+                if axes == 3:
+                    self._offset = (0, 0, 0)
+                    self._update_hand()
+        if self.stalled or self.unplugged:
+            return
+        if self._drop:
+            self._drop -= 1
+            return
+        ticks = r.ticks
+        o = self._offset
+        enc = tuple(max(-32768, min(32767, int(ticks[i]) - o[i])) for i in range(3))
+        buttons = int(self._buttons(self.t)) & 0x0F if self._buttons is not None else 0
+        homed = (1 << self._homed_axes) - 1
+        out = encode_status(enc, buttons | homed << 4)
+        if self._corrupt:
+            out = self._corrupted(out, self._corrupt.pop(0))
+        self._out += out
+
+    def _corrupted(self, p: bytes, mode: str) -> bytes:
+        b = bytearray(p)
+        if mode == "frame":
+            b[15] = 0x3F
+        elif mode == "nibble":
+            b[1 + int(self._rng.integers(0, 12))] = 0x30
+        elif mode == "truncate":
+            del b[-3:]
+        else:  # junk before the packet and a broken packet
+            b = bytearray(self._rng.integers(0x00, 0x3B, 5).astype(np.uint8).tobytes()) + b[:9]
+        return bytes(b)
+
+
+# --------------------------------------------------------------------------------------
+# the device
+def emulated_falcon(*, sim=None, realtime: bool = False, hand: Callable | None = None,
+                    buttons: Callable[[float], int] | None = None, homed: bool = False,
+                    firmware: bytes | None = None, link_options: dict | None = None,
+                    seed: int | None = None, **device_options):
+    """A :class:`~.falcon.FalconDevice` over an :class:`EmulatedFalconLink`.
+
+    The driver is the one the USB Falcon uses; only the transport differs. Without
+    ``firmware`` a generated stand-in image (:func:`~.firmware.dummy_firmware`) is
+    uploaded. The link is ``device.link`` (faults, the commands received).
+    ``device_options`` go to :class:`~.falcon.FalconDevice` (``reply_timeout``,
+    ``retries``, ``homing``, ``notify`` ...).
+    """
+    from .falcon import FalconDevice
+
+    image = dummy_firmware() if firmware is None else bytes(firmware)
+    link = EmulatedFalconLink(sim, realtime=realtime, hand=hand, buttons=buttons, homed=homed, seed=seed,
+                              **(link_options or {}))
+    device_options.setdefault("name", link.name)
+    return FalconDevice(link, firmware=image, realtime=realtime, truth=link.truth, **device_options)
+
+
+class _Path:
+    """``path(t) -> (3,)`` with ``velocity(t)`` when the source has one (for set_hand)."""
+
+    def __init__(self, position: Callable, velocity: Callable | None = None) -> None:
+        self._position = position
+        if velocity is not None:
+            self.velocity = velocity
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self._position(t)
+
+
+def scripted_session(*, start=PAPER_REACH[0], end=PAPER_REACH[1], duration: float = 6.0,
+                     press_at: float = 0.5, lead: float = 0.5, tail: float = 0.5, button: int = 0x1,
+                     hold: float = 0.1, path: Callable | None = None, seed: int | None = None):
+    """A scripted helper for an emulated recording: ``(hand, buttons, t_stop)``.
+
+    The hand rests at ``start``; at ``press_at`` (simulated time since power-up, after
+    firmware upload and homing) it presses ``button`` for ``hold`` seconds, starts the
+    reach ``lead`` seconds later (the scripted demonstrator's minimum-jerk reach with
+    tremor, :class:`falconlfd.demonstrator.MinimumJerkReach`, or ``path`` if given, then
+    shifted to begin at that time), and presses the button again ``tail`` seconds after
+    the reach ends (at ``t_stop``).
+    """
+    t0 = press_at + lead
+    if path is None:
+        from ..demonstrator import MinimumJerkReach
+
+        reach = MinimumJerkReach(start, end, duration, t_start=t0, seed=seed)
+        hand = _Path(reach.position, reach.velocity)
+    else:
+        hand = _Path(lambda t: path(t - t0))
+    t_stop = t0 + duration + tail
+
+    def buttons(t: float) -> int:
+        return button if (press_at <= t < press_at + hold) or (t_stop <= t < t_stop + hold) else 0
+
+    return hand, buttons, t_stop
+
+
+def hand_from_file(path) -> tuple[Callable, float]:
+    """A hand that follows the positions of a stored trajectory: ``(hand(t), duration)``.
+
+    ``hand(t)`` is the trajectory's position at ``t`` seconds after its first sample,
+    holding the end points outside it.
+    """
+    from ..storage import load_trajectory
+
+    traj = load_trajectory(path)
+    t0 = float(traj.t[0])
+
+    def hand(t: float) -> np.ndarray:
+        return traj.reference(t0 + t)[0]
+
+    return hand, float(traj.duration)

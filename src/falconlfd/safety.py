@@ -1,0 +1,324 @@
+r"""The safety layer: a plant wrapper that stops the motors when something is wrong.
+
+:class:`SafePlant` wraps any :class:`~falconlfd.plant.Plant` (the simulator, the emulated
+Falcon, the USB Falcon) and implements the same protocol, in the manner of Gymnasium's
+``ClipAction`` wrappers. Controllers know nothing of it. On every step it
+
+* clamps each torque to :attr:`SafetyLimits.torque` (a clamp, not a trip) and trips on a
+  non-finite command;
+* trips when the cycle starts later than :attr:`SafetyLimits.watchdog` after the previous
+  one (real-time plants only), and, with the heartbeat thread, when no cycle comes at all;
+* trips when the grip leaves the workspace box (:data:`falconlfd.kinematics.WORKSPACE_BOX`
+  shrunk by :attr:`SafetyLimits.workspace_margin`; the position is forward kinematics of
+  the encoder ticks, warm-started), moves faster than :attr:`SafetyLimits.speed` (speed of
+  successive positions, low-pass filtered), loses its homing, or when an emergency-stop
+  grip button is pressed;
+* trips when the wrapped plant fails (unplug, stalled link) and when the loop reports that
+  the controller raised (:meth:`SafePlant.trip`).
+
+A trip *latches*: zero torque (red LED) is written at once, :class:`SafetyStop` is raised
+naming the trigger, and every later :meth:`~SafePlant.step` writes zero torque and raises
+again until :meth:`SafePlant.rearm` is called explicitly.
+
+Symbols
+-------
+=========  ====================================  =====  =====
+symbol     meaning                               shape  unit
+=========  ====================================  =====  =====
+``tau``    torque command                        (3,)   count
+``p``      grip position from the encoders       (3,)   m
+``v_f``    filtered finite-difference velocity   (3,)   m/s
+=========  ====================================  =====  =====
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .errors import InputError
+from .kinematics import WORKSPACE_BOX, ticks_to_angles
+from .plant import Plant, PlantError, Reading
+from .units import FIRMWARE_LIMIT
+
+__all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS"]
+
+#: Names of the triggers a :class:`SafetyStop` can carry.
+TRIGGERS = ("torque", "watchdog", "workspace", "speed", "estop", "homing", "controller", "plant",
+            "interrupt")
+
+_LED_RED = 0x08
+
+
+class SafetyStop(PlantError):
+    """The safety layer stopped the motors (zero torque is latched).
+
+    Attributes
+    ----------
+    trigger : str
+        One of :data:`TRIGGERS`.
+    """
+
+    def __init__(self, trigger: str, message: str) -> None:
+        self.trigger = trigger
+        super().__init__(f"safety stop ({trigger}): {message}; zero torque written")
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits of :class:`SafePlant`; a limit set to ``None`` (or 0 buttons) is not checked.
+
+    Attributes
+    ----------
+    torque : float
+        Largest torque magnitude per motor (counts); commands beyond it are clamped.
+        At most the firmware's 16-bit-safe limit (:data:`falconlfd.units.FIRMWARE_LIMIT`).
+    workspace_margin : float or None
+        The grip must stay inside :data:`~falconlfd.kinematics.WORKSPACE_BOX` shrunk by this
+        margin (m); None switches the wall off.
+    speed : float or None
+        Largest speed of the grip (m/s), from the filtered difference of positions.
+    speed_filter : float
+        Time constant (s) of the first-order filter on the finite-difference velocity (one
+        encoder tick per period alone reads as about 0.04 m/s).
+    watchdog : float or None
+        Largest gap between two steps (s), checked for real-time plants only.
+    heartbeat : bool
+        Also run a background thread that writes zero torque when no step arrives within
+        ``watchdog`` while the plant is running (catches a loop stuck in Python code).
+    estop_buttons : int
+        Grip buttons (bitmask) that stop the motors while pressed.
+    require_homed : bool
+        Trip when the plant reports that the homing was lost.
+    """
+
+    torque: float = 3000.0
+    workspace_margin: float | None = 0.002
+    speed: float | None = 0.6
+    speed_filter: float = 0.02
+    watchdog: float | None = 0.005
+    heartbeat: bool = False
+    estop_buttons: int = 0xF
+    require_homed: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.torque) and 0 < self.torque <= FIRMWARE_LIMIT):
+            raise InputError(f"torque must be in (0, {FIRMWARE_LIMIT}] counts, got {self.torque!r}")
+        if self.workspace_margin is not None and not (0 <= self.workspace_margin < 0.05):
+            raise InputError("workspace_margin must be in [0, 0.05) m or None, "
+                             f"got {self.workspace_margin!r}")
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
+            raise InputError(f"speed must be a positive speed in m/s or None, got {self.speed!r}")
+        if not (math.isfinite(self.speed_filter) and self.speed_filter >= 0):
+            raise InputError(f"speed_filter must be a non-negative time in s, got {self.speed_filter!r}")
+        if self.watchdog is not None and not (math.isfinite(self.watchdog) and self.watchdog > 0):
+            raise InputError(f"watchdog must be a positive time in s or None, got {self.watchdog!r}")
+        if self.heartbeat and self.watchdog is None:
+            raise InputError("heartbeat needs a watchdog time")
+        if not (isinstance(self.estop_buttons, int) and 0 <= self.estop_buttons <= 0xF):
+            raise InputError(f"estop_buttons must be a 4-bit mask, got {self.estop_buttons!r}")
+
+    def but(self, **changes) -> SafetyLimits:
+        """A copy with some limits changed (``limits.but(speed=None)``)."""
+        return replace(self, **changes)
+
+
+class SafePlant:
+    """A plant wrapped in the safety layer; implements :class:`~falconlfd.plant.Plant`.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant to protect. ``SafePlant`` forwards ``dt``, ``realtime``, ``name``.
+    limits : SafetyLimits, optional
+        Default :class:`SafetyLimits()`.
+    clock : callable, optional
+        Seconds, monotonic (default ``time.perf_counter``); tests pass a fake one.
+
+    Attributes
+    ----------
+    latched : SafetyStop or None
+        The stop in force, if any.
+    position : ndarray, shape (3,)
+        Grip position at the last reading (m), NaN before the first.
+    speed : float
+        Filtered speed at the last reading (m/s).
+    """
+
+    def __init__(self, plant: Plant, limits: SafetyLimits | None = None, *, clock=time.perf_counter) -> None:
+        self.plant = plant
+        self.limits = limits if limits is not None else SafetyLimits()
+        if not isinstance(self.limits, SafetyLimits):
+            raise InputError(f"limits must be a SafetyLimits, got {type(self.limits).__name__}")
+        self.dt = float(plant.dt)
+        self.realtime = bool(plant.realtime)
+        self.name = f"{plant.name} (safety layer)"
+        self.latched: SafetyStop | None = None
+        self._clock = clock
+        self._last: float | None = None
+        self._zero = np.zeros(3)
+        self._tau = np.zeros(3)
+        self._guess = np.array([0.0, 0.0, 0.11])
+        self._p = np.empty(3)
+        self._J = np.empty((3, 3))
+        self.position = np.full(3, np.nan)
+        self._v_f = np.zeros(3)
+        self.speed = 0.0
+        lo = self.limits.workspace_margin
+        self._box = None if lo is None else tuple((a + lo, b - lo) for a, b in WORKSPACE_BOX)
+        self._alpha = self.dt / (self.limits.speed_filter + self.dt)
+        self._lock = threading.RLock()
+        self._running = False
+        self._closed = False
+        self._hb: threading.Thread | None = None
+        from . import _kernels
+
+        self._fk = _kernels.fk
+
+    # ---- the protocol --------------------------------------------------------------------
+    def reset(self) -> Reading:
+        """Reset the wrapped plant; refuses while a stop is latched (call :meth:`rearm`)."""
+        if self.latched is not None:
+            raise SafetyStop(self.latched.trigger, "a safety stop is latched; call rearm() after "
+                             "checking the device and the workspace")
+        with self._lock:
+            r = self.plant.reset()
+        self.position[:] = np.nan
+        self._v_f[:] = 0.0
+        self.speed = 0.0
+        self._last = None  # the gap from reset to the first step is not watched (JIT warm-up)
+        self._check_reading(r, first=True)
+        self._running = True
+        if self.limits.heartbeat and self.realtime and self._hb is None:
+            self._hb = threading.Thread(target=self._heartbeat, name="falconlfd-heartbeat", daemon=True)
+            self._hb.start()
+        return r
+
+    def step(self, tau, leds: int = 0) -> Reading:
+        """Check, clamp and forward one command; check the reading that comes back."""
+        if self.latched is not None:
+            self._write_zero_quietly()
+            raise SafetyStop(self.latched.trigger, "stop latched earlier; call rearm() to continue")
+        now = self._clock()
+        wd = self.limits.watchdog
+        if wd is not None and self.realtime and self._last is not None and now - self._last > wd:
+            late = now - self._last
+            self._last = now
+            self.trip("watchdog", f"the cycle came {late * 1e3:.1f} ms after the previous one "
+                      f"(limit {wd * 1e3:.1f} ms)")
+        self._last = now
+        t = self._tau
+        t[:] = tau
+        if not np.all(np.isfinite(t)):
+            self.trip("torque", f"non-finite torque command {np.asarray(tau)!r}")
+        lim = self.limits.torque
+        np.clip(t, -lim, lim, out=t)
+        try:
+            with self._lock:
+                r = self.plant.step(t, leds)
+        except PlantError as exc:
+            self._latch(SafetyStop("plant", str(exc)))
+            raise
+        except KeyboardInterrupt:
+            self._latch(SafetyStop("interrupt", "interrupted (Ctrl-C)"))
+            self._write_zero_quietly()
+            raise
+        self._check_reading(r)
+        return r
+
+    def close(self) -> None:
+        """Zero torque, stop the heartbeat and close the wrapped plant. Idempotent."""
+        self._running = False
+        self._closed = True
+        hb, self._hb = self._hb, None
+        if hb is not None:
+            hb.join(timeout=1.0)
+        with self._lock:
+            self.plant.close()
+
+    def write_zero(self, leds: int = 0) -> None:
+        """Write zero torque now (allowed while latched); used by the loop's exit paths."""
+        self._running = False
+        with self._lock:
+            if hasattr(self.plant, "write_zero"):
+                self.plant.write_zero(leds) if leds else self.plant.write_zero()
+            else:
+                self.plant.step(self._zero, leds)
+
+    # ---- stops ---------------------------------------------------------------------------
+    def trip(self, trigger: str, message: str, cause: BaseException | None = None):
+        """Latch a stop, write zero torque, raise :class:`SafetyStop` (from ``cause``)."""
+        stop = SafetyStop(trigger, message)
+        self._latch(stop)
+        self._write_zero_quietly()
+        raise stop from cause
+
+    def rearm(self) -> None:
+        """Clear a latched stop (the explicit reset a stop needs)."""
+        self.latched = None
+        self._last = None
+
+    def _latch(self, stop: SafetyStop) -> None:
+        self._running = False
+        if self.latched is None:
+            self.latched = stop
+
+    def _write_zero_quietly(self) -> None:
+        try:
+            self.write_zero(_LED_RED)
+        except Exception as exc:  # the plant is failing already; keep the first error in front
+            if self.latched is not None:
+                self.latched.add_note(f"writing zero torque failed: {type(exc).__name__}: {exc}")
+
+    def _heartbeat(self) -> None:
+        wd = float(self.limits.watchdog or 0.005)
+        while not self._closed:
+            time.sleep(wd / 2)
+            last = self._last
+            if not self._running or self.latched is not None or last is None:
+                continue
+            late = self._clock() - last
+            if late > 2 * wd:
+                self._latch(SafetyStop("watchdog", f"no cycle for {late * 1e3:.1f} ms "
+                                       f"(heartbeat, limit {2 * wd * 1e3:.1f} ms)"))
+                self._write_zero_quietly()
+
+    # ---- checks of a reading -------------------------------------------------------------
+    def _check_reading(self, r: Reading, first: bool = False) -> None:
+        lim = self.limits
+        if lim.require_homed and not r.homed and not first:
+            self.trip("homing", "the device reports its axes as not homed any more")
+        if lim.estop_buttons and r.buttons & lim.estop_buttons:
+            self.trip("estop", f"emergency-stop grip button pressed (buttons 0x{r.buttons:x})")
+        if not r.homed:
+            return  # un-homed positions are meaningless; the loop refuses such a start
+        q = ticks_to_angles(np.asarray(r.ticks))
+        g = self._guess
+        _, _, ok = self._fk(q[0], q[1], q[2], g[0], g[1], g[2], 1e-9, 30, 12, self._p, self._J)
+        p = self._p
+        if not ok:
+            if self._box is not None:
+                self.trip("workspace", f"the encoder ticks {r.ticks} match no reachable position")
+            return
+        g[:] = p
+        box = self._box
+        if box is not None:
+            for axis, (lo, hi) in enumerate(box):
+                if not (lo <= p[axis] <= hi):
+                    self.trip("workspace", "the grip left the workspace at ({:.4f}, {:.4f}, {:.4f}) m "
+                              "(axis {} outside [{:.4f}, {:.4f}] m)".format(p[0], p[1], p[2], "xyz"[axis],
+                                                                           lo, hi))
+        if lim.speed is not None and not first and np.isfinite(self.position[0]):
+            a = self._alpha
+            vf = self._v_f
+            vf *= 1.0 - a
+            vf += (a / self.dt) * (p - self.position)
+            self.speed = float(math.sqrt(vf[0] * vf[0] + vf[1] * vf[1] + vf[2] * vf[2]))
+            if self.speed > lim.speed:
+                self.position[:] = p
+                self.trip("speed", f"the grip moves at {self.speed:.3f} m/s (limit {lim.speed:.3f} m/s)")
+        self.position[:] = p
