@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/falconlfd walkthrough
+	$(VENV)/bin/falconlfd experiment paper --out $(OUT)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

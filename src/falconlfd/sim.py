@@ -362,6 +362,9 @@ class FalconSimulator:
         Seed of the noise and of the parameter mismatch (same seed, same run).
     f_ext : callable, optional
         External Cartesian force ``f_ext(t, x, v) -> (3,)`` in counts/m (a disturbance).
+    start : array-like, shape (3,), optional
+        Where :meth:`reset` places the effector when called without ``p0`` (default the
+        mid-workspace point); a replay sets it to the trajectory's start.
 
     Attributes
     ----------
@@ -373,8 +376,9 @@ class FalconSimulator:
     name = "simulator"
 
     def __init__(self, config: SimConfig | None = None, *, payload: PayloadSchedule | Callable | None = None,
-                 seed: int | None = None, f_ext: Callable | None = None) -> None:
+                 seed: int | None = None, f_ext: Callable | None = None, start=None) -> None:
         self.config = config or SimConfig()
+        self.start = np.array(HOME if start is None else start, dtype=float)
         self.dt = float(self.config.dt)
         self.payload = payload or PayloadSchedule()
         self._rng = np.random.default_rng(seed)
@@ -406,8 +410,8 @@ class FalconSimulator:
         return self._k * self.dt
 
     def reset(self, p0=None, v0=None) -> Reading:
-        """Place the effector at ``p0`` (default mid-workspace) at rest and return a reading."""
-        p0 = np.array(HOME if p0 is None else p0, dtype=float)
+        """Place the effector at ``p0`` (default :attr:`start`) at rest and return a reading."""
+        p0 = np.array(self.start if p0 is None else p0, dtype=float)
         if p0.shape != (3,) or not in_workspace(p0, margin=0.0):
             raise InputError(f"simulator start point {p0} is not a reachable point of shape (3,)")
         self.x = p0.copy()

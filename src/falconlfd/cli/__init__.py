@@ -26,7 +26,7 @@ def _root() -> None:
     """Teach the Novint Falcon a movement by showing it; replay it with adaptive payload control."""
 
 
-from . import _model  # noqa: E402,F401  (registers its commands)
+from . import _experiment, _model  # noqa: E402,F401  (they register their commands)
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:

@@ -1,0 +1,73 @@
+"""``falconlfd experiment paper``: the paper's experiment in one command."""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Annotated
+
+import typer
+
+from . import app
+
+experiment_app = typer.Typer(help="Reproduce the paper's experiments in the simulator.", no_args_is_help=True)
+app.add_typer(experiment_app, name="experiment")
+
+
+@experiment_app.command("paper")
+def paper(
+    out: Annotated[pathlib.Path, typer.Option("--out", "-o", help="Output directory.")]
+    = pathlib.Path("out/paper"),
+    toy_grams: Annotated[float, typer.Option(help="Toy mass (g).", min=0.0)] = 40.0,
+    toy_added: Annotated[float, typer.Option(help="When the toy is added (s of replay).", min=0.0)] = 1.5,
+    toy_removed: Annotated[float, typer.Option(help="When the toy is removed (s); negative: never.")] = 5.0,
+    controllers: Annotated[str, typer.Option(help="Comma-separated: adaptive, computed_torque, pd.")]
+    = "adaptive,computed_torque,pd",
+    lambda_: Annotated[float | None, typer.Option("--lambda", help="Lambda of the sliding variable (1/s).",
+                                                  min=0.0)] = None,
+    law: Annotated[str, typer.Option(help="Update law: consistent, or paper (eq. 14).")]
+    = "consistent",
+    quantize: Annotated[bool, typer.Option(help="Quantise encoder readings to ticks.")] = True,
+    friction: Annotated[str, typer.Option(help="Plant friction: stick, smooth or none.")] = "stick",
+    noise_ticks: Annotated[float, typer.Option(help="Encoder noise (ticks, std).", min=0.0)] = 0.0,
+    latency: Annotated[int, typer.Option(help="Sensor latency (control periods).", min=0)] = 0,
+    mismatch: Annotated[float, typer.Option(help="Plant parameter mismatch (fraction, e.g. 0.1).", min=0.0,
+                                            max=0.9)] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed: the same seed gives the same metrics.json.")] = 0,
+    plots: Annotated[bool, typer.Option(help="Draw the four figures.")] = True,
+) -> None:
+    """Demonstrate, fit, and replay with each controller while a toy is added and removed."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from ..experiment import Scenario, controllers_from_text, run_experiment, summary_rows
+    from ..sim import SimConfig
+
+    names = controllers_from_text(controllers)
+    if law not in ("consistent", "paper"):
+        raise typer.BadParameter(f"expected 'consistent' or 'paper', got {law!r}", param_hint="--law")
+    if friction not in ("stick", "smooth", "none"):
+        raise typer.BadParameter(f"expected stick, smooth or none, got {friction!r}", param_hint="--friction")
+    sim = SimConfig(quantize=quantize, friction=friction, noise_ticks=noise_ticks, latency=latency,
+                    mismatch=mismatch)
+    extra = {} if lambda_ is None else {"Lambda": lambda_}
+    scenario = Scenario(toy_grams=toy_grams, toy_added=toy_added,
+                        toy_removed=None if toy_removed < 0 else toy_removed, controllers=names, law=law,
+                        sim=sim, seed=seed, **extra)
+    con = Console()
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=con, transient=True) as bar:
+        task = bar.add_task("demonstration, fit and replays", total=1.0)
+        result = run_experiment(scenario, out, figures=plots,
+                                progress=lambda stage, f: bar.update(task, completed=f))
+    table = Table(title=f"Paper experiment: {scenario.payload().describe()} (seed {seed})")
+    for col in ("controller", "RMS pos. err (mm)", "max pos. err (mm)", "RMS vel. err (mm/s)",
+                "mass settle (s)", "mass err end of phase (%)"):
+        table.add_column(col)
+    for row in summary_rows(result):
+        table.add_row(*row)
+    con.print(table)
+    t = result.timings
+    con.print(f"simulated {t['simulated_time_per_controller']:.2f} s x {len(names)} controllers in "
+              f"{t['simulations']:.2f} s wall; whole run {t['total']:.2f} s")
+    con.print(f"wrote {len(result.files)} files to {out}/ (metrics.json, figures, HDF5 data)")

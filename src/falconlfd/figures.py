@@ -1,0 +1,153 @@
+"""The paper's four figures (Fig. 3-6) for one or more replays, drawn with matplotlib.
+
+Imported only when figures are asked for; uses the non-interactive Agg backend and writes
+each PNG atomically.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Mapping
+
+import numpy as np
+
+from ._io import atomic_path
+
+__all__ = ["paper_figures"]
+
+_STYLE = {"adaptive": ("tab:blue", ":"), "computed_torque": ("tab:orange", "--"), "pd": ("tab:green", "-.")}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: pathlib.Path) -> pathlib.Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    return path
+
+
+def _rows(log):
+    k0 = int(getattr(log, "start_index", 0))
+    return slice(k0, None)
+
+
+def _mark(ax, events):
+    for t, label in events:
+        ax.axvline(t, color="0.6", lw=0.8, ls="--")
+        ax.text(t, 1.0, f" {label}", transform=ax.get_xaxis_transform(), va="top", fontsize=7, color="0.4")
+
+
+def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, m_bar: float,
+                  m_true: float | None = None, events=()) -> list[pathlib.Path]:
+    """Write ``positions_velocities.png``, ``paths_3d.png``, ``s_norm.png`` and
+    ``payload_estimate.png`` into ``out``; return their paths.
+
+    ``logs`` maps a controller name to its :class:`~falconlfd.loop.RunLog`; reproduced
+    curves use the simulator's true state when the log has it, else the estimates. The
+    true gamma is drawn when ``m_true`` (the plant's effector mass without payload) is
+    given and the logs carry the true payload.
+    """
+    plt = _plt()
+    out = pathlib.Path(out)
+    files = []
+    t_d = np.asarray(trajectory.t)
+
+    def actual(log, what):
+        sl = _rows(log)
+        truth = getattr(log, f"truth_{what}", None)
+        arr = np.asarray(truth if truth is not None else getattr(log, what))
+        if not np.all(np.isfinite(arr[sl])):
+            arr = np.asarray(getattr(log, what))
+        return np.asarray(log.t)[sl], arr[sl]
+
+    # Fig. 3: position and velocity per axis, demonstrated (solid) vs reproduced (dotted)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+    for j, axis in enumerate("xyz"):
+        axes[0, j].plot(t_d, trajectory.x[:, j] * 1e3, "k-", lw=1.6, label="demonstrated")
+        axes[1, j].plot(t_d, trajectory.xd[:, j] * 1e3, "k-", lw=1.6, label="demonstrated")
+        for name, log in logs.items():
+            c, ls = _STYLE.get(name, (None, ":"))
+            t, x = actual(log, "x")
+            _, v = actual(log, "v")
+            axes[0, j].plot(t, x[:, j] * 1e3, color=c, ls=ls, lw=1.3, label=name)
+            axes[1, j].plot(t, v[:, j] * 1e3, color=c, ls=ls, lw=1.0, label=name)
+        axes[0, j].set_title(f"{axis}")
+        axes[0, j].set_ylabel(f"{axis} (mm)")
+        axes[1, j].set_ylabel(f"d{axis}/dt (mm/s)")
+        axes[1, j].set_xlabel("time (s)")
+        for ax in axes[:, j]:
+            _mark(ax, events)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Demonstrated (solid) and reproduced position and velocity")
+    files.append(_save(fig, out / "positions_velocities.png"))
+    plt.close(fig)
+
+    # Fig. 4: 3-D paths
+    fig = plt.figure(figsize=(6.5, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*(trajectory.x.T * 1e3), "k-", lw=2, label="demonstrated")
+    for name, log in logs.items():
+        c, ls = _STYLE.get(name, (None, ":"))
+        _, x = actual(log, "x")
+        ax.plot(*(x.T * 1e3), color=c, ls=ls, lw=1.3, label=name)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.legend(fontsize=8)
+    ax.set_title("End-effector paths")
+    files.append(_save(fig, out / "paths_3d.png"))
+    plt.close(fig)
+
+    # Fig. 5: |s| over time
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for name, log in logs.items():
+        sl = _rows(log)
+        s = np.asarray(log.s)[sl]
+        if not np.any(np.isfinite(s)):
+            continue
+        c, ls = _STYLE.get(name, (None, "-"))
+        ax.plot(np.asarray(log.t)[sl], np.linalg.norm(s, axis=1) * 1e3, color=c, lw=1.0, label=name)
+    _mark(ax, events)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("|s| (mm/s)")
+    ax.set_title("Error module |s| = |e_dot + Lambda e|")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    files.append(_save(fig, out / "s_norm.png"))
+    plt.close(fig)
+
+    # Fig. 6: payload estimate gamma_hat and the true gamma
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    drawn_truth = False
+    for name, log in logs.items():
+        sl = _rows(log)
+        g = np.asarray(log.gamma_hat)[sl]
+        t = np.asarray(log.t)[sl]
+        if np.any(np.isfinite(g)):
+            c, ls = _STYLE.get(name, (None, "-"))
+            ax.plot(t, g, color=c, lw=1.3, ls="-" if name == "adaptive" else ls, label=f"{name}: gamma_hat")
+        payload = getattr(log, "truth_payload", None)
+        if m_true is not None and payload is not None and not drawn_truth \
+                and np.all(np.isfinite(np.asarray(payload)[sl])):
+            ax.plot(t, (m_true + np.asarray(payload)[sl]) / m_bar, "k-", lw=1.0, alpha=0.7,
+                    label="true gamma = m / m_bar")
+            drawn_truth = True
+    _mark(ax, events)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("gamma")
+    ax.set_title("Payload estimate (gamma_hat = m_hat / m_bar)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    files.append(_save(fig, out / "payload_estimate.png"))
+    plt.close(fig)
+    return files
+
