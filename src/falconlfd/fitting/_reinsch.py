@@ -1,0 +1,201 @@
+r"""O(n) kernels of the cubic smoothing spline in Reinsch's form, with the exact GCV trace.
+
+Pure arithmetic on banded arrays, compiled with numba when it is available (the ``fast``
+extra; the decorator is :func:`falconlfd._kernels.jit`, so ``FALCONLFD_JIT=0`` runs the same
+code as plain Python). No input checking: :mod:`falconlfd.fitting._spline` owns that.
+
+Formulation (Green & Silverman 1994, ch. 2; Reinsch 1967)
+---------------------------------------------------------
+Knots :math:`t_0 < \dots < t_{n-1}`, spacings :math:`h_i = t_{i+1} - t_i`, mean spacing
+:math:`\bar h`, scaled spacings :math:`\tau_i = h_i / \bar h`. The natural cubic spline
+:math:`f` with values :math:`g_i = f(t_i)` and second derivatives :math:`\gamma_j = f''(t_j)`
+(:math:`\gamma_0 = \gamma_{n-1} = 0`) obeys :math:`Q^T g = R \gamma`, with :math:`Q`
+(n, n-2) tridiagonal and :math:`R` (n-2, n-2) symmetric tridiagonal. Minimising
+
+.. math::
+    \sum_i (y_i - f(t_i))^2 + \lambda \int f''(t)^2\,dt
+
+gives :math:`(R + \lambda Q^T Q)\gamma = Q^T y` and :math:`g = y - \lambda Q \gamma`.
+
+Scaling. With :math:`\mu = \lambda / \bar h^3`, :math:`\tilde R = R / \bar h`,
+:math:`\tilde Q = \bar h Q` and :math:`\tilde\gamma = \bar h^2 \gamma`, the system becomes
+
+.. math::
+    \tilde B \tilde\gamma = (\tilde R + \mu \tilde Q^T \tilde Q)\,\tilde\gamma = \tilde Q^T y,
+    \qquad y - g = \mu \tilde Q \tilde\gamma ,
+
+whose entries are O(1) and O(mu) whatever the sample rate: at 1 kHz, ``lambda`` ~ 1e-5
+s^3 is ``mu`` ~ 1e4. :math:`\tilde B` is pentadiagonal and positive definite; it is
+factored as :math:`L D L^T` (L unit lower triangular with two sub-diagonals).
+
+GCV trace (Hutchinson & de Hoog 1985). With the influence matrix :math:`A(\lambda)`
+(:math:`g = A y`), :math:`I - A = \mu \tilde Q \tilde B^{-1} \tilde Q^T`, so
+:math:`\mathrm{tr}(I - A) = \mu\,\mathrm{tr}(\tilde B^{-1} P)`, :math:`P = \tilde Q^T
+\tilde Q` pentadiagonal. Only the five central bands of :math:`\Sigma = \tilde B^{-1}` are
+needed, and they follow from the factors by the backward recursion (for ``k >= j``)
+:math:`\Sigma_{jk} = \delta_{jk}/d_j - a_j \Sigma_{j+1,k} - b_j \Sigma_{j+2,k}`, where
+:math:`a_j = L_{j+1,j}`, :math:`b_j = L_{j+2,j}`. Everything is O(n).
+
+References
+----------
+C. H. Reinsch, "Smoothing by spline functions", Numer. Math. 10 (1967) 177-183,
+doi:10.1007/BF02162161.
+M. F. Hutchinson and F. R. de Hoog, "Smoothing noisy data with spline functions",
+Numer. Math. 47 (1985) 99-106, doi:10.1007/BF01389878.
+P. J. Green and B. W. Silverman, *Nonparametric Regression and Generalized Linear Models*,
+Chapman & Hall, 1994, ch. 2-3.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._kernels import JIT, jit
+
+__all__ = ["JIT", "structure", "qt_times", "gcv_terms"]
+
+
+def structure(tau: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Bands of the scaled Reinsch matrices for scaled spacings ``tau`` (n-1,).
+
+    Returns
+    -------
+    r0, r1 : ndarray, shapes (m,), (m,)
+        Diagonal and super-diagonal of :math:`\\tilde R` (m = n - 2; ``r1[-1]`` unused).
+    p0, p1, p2 : ndarray, shape (m,)
+        Diagonal, first and second super-diagonal of :math:`P = \\tilde Q^T \\tilde Q`.
+    al, be, ga : ndarray, shape (m,)
+        Column ``j`` of :math:`\\tilde Q` has ``al[j], be[j], ga[j]`` in rows j, j+1, j+2.
+    """
+    inv = 1.0 / tau
+    al = inv[:-1].copy()
+    ga = inv[1:].copy()
+    be = -(al + ga)
+    m = al.shape[0]
+    r0 = (tau[:-1] + tau[1:]) / 3.0
+    r1 = np.zeros(m)
+    r1[:-1] = tau[1:-1] / 6.0
+    p0 = al * al + be * be + ga * ga
+    p1 = np.zeros(m)
+    p1[:-1] = be[:-1] * al[1:] + ga[:-1] * be[1:]
+    p2 = np.zeros(m)
+    p2[:-2] = ga[:-2] * al[2:]
+    return r0, r1, p0, p1, p2, al, be, ga
+
+
+def qt_times(al: np.ndarray, be: np.ndarray, ga: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """:math:`\\tilde Q^T Y` for ``Y`` of shape (n, k); returns shape (m, k)."""
+    return al[:, None] * Y[:-2] + be[:, None] * Y[1:-1] + ga[:, None] * Y[2:]
+
+
+@jit
+def gcv_terms(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, dinv, a, b):
+    """Solve the scaled system for every column of ``QtY`` at one ``mu``.
+
+    Parameters
+    ----------
+    r0, r1, p0, p1, p2, al, be, ga : ndarray, shape (m,)
+        Output of :func:`structure`.
+    QtY : ndarray, shape (m, k)
+        :math:`\\tilde Q^T Y`, from :func:`qt_times`.
+    mu : float
+        Scaled smoothing parameter :math:`\\mu = \\lambda / \\bar h^3` (>= 0).
+    want_trace : bool
+        Whether to compute :math:`\\mathrm{tr}(I - A)` (the selected inverse).
+    G : ndarray, shape (m, k)
+        Out: :math:`\\tilde\\gamma` (scaled interior second derivatives).
+    RES : ndarray, shape (m + 2, k)
+        Out: residuals :math:`y - g = \\mu \\tilde Q \\tilde\\gamma`.
+    rss : ndarray, shape (k,)
+        Out: residual sums of squares.
+    dinv, a, b : ndarray, shape (m,)
+        Workspace: reciprocal pivots and the two sub-diagonals of L.
+
+    Returns
+    -------
+    ok : bool
+        False if the factorisation lost positive definiteness (then nothing is valid).
+    trace : float
+        :math:`\\mathrm{tr}(I - A)` (NaN unless ``want_trace``).
+
+    Notes
+    -----
+    The loops run over the knots with the columns innermost, so the recurrences of the
+    columns (independent of each other) overlap in the processor; the residuals are
+    accumulated in the back substitution.
+    """
+    m = r0.shape[0]
+    k = QtY.shape[1]
+    # L D L^T of B = R + mu P (pentadiagonal); keep 1/d
+    d1 = 0.0
+    d2 = 0.0
+    for j in range(m):
+        dj = r0[j] + mu * p0[j]
+        e1 = r1[j] + mu * p1[j]
+        if j >= 1:
+            dj -= a[j - 1] * a[j - 1] * d1
+            e1 -= b[j - 1] * a[j - 1] * d1
+        if j >= 2:
+            dj -= b[j - 2] * b[j - 2] * d2
+        if not dj > 0.0:
+            return False, np.nan
+        inv = 1.0 / dj
+        dinv[j] = inv
+        a[j] = e1 * inv if j + 1 < m else 0.0
+        b[j] = mu * p2[j] * inv if j + 2 < m else 0.0
+        d2 = d1
+        d1 = dj
+    # forward substitution L z = Q^T y (z stored in G)
+    for j in range(m):
+        for c in range(k):
+            z = QtY[j, c]
+            if j >= 1:
+                z -= a[j - 1] * G[j - 1, c]
+            if j >= 2:
+                z -= b[j - 2] * G[j - 2, c]
+            G[j, c] = z
+    # back substitution D L^T g = z, residuals r = mu Q g as the g's become final
+    for c in range(k):
+        rss[c] = 0.0
+    for j in range(m - 1, -1, -1):
+        for c in range(k):
+            z = G[j, c] * dinv[j]
+            if j + 1 < m:
+                z -= a[j] * G[j + 1, c]
+            if j + 2 < m:
+                z -= b[j] * G[j + 2, c]
+            G[j, c] = z
+            # row j + 2 of Q g involves g_j, g_{j+1}, g_{j+2}: all final now
+            r = ga[j] * z
+            if j + 1 < m:
+                r += be[j + 1] * G[j + 1, c]
+            if j + 2 < m:
+                r += al[j + 2] * G[j + 2, c]
+            r *= mu
+            RES[j + 2, c] = r
+            rss[c] += r * r
+    for c in range(k):
+        # rows 0 and 1
+        r1v = mu * (al[1] * G[1, c] + be[0] * G[0, c]) if m > 1 else mu * be[0] * G[0, c]
+        r0v = mu * al[0] * G[0, c]
+        RES[1, c] = r1v
+        RES[0, c] = r0v
+        rss[c] += r0v * r0v + r1v * r1v
+    if not want_trace:
+        return True, np.nan
+    # five central bands of Sigma = B^-1, backwards (Hutchinson & de Hoog 1985)
+    tr = 0.0
+    S11 = 0.0
+    S12 = 0.0
+    S22 = 0.0
+    for j in range(m - 1, -1, -1):
+        aj = a[j]
+        bj = b[j]
+        v2 = -aj * S12 - bj * S22
+        v1 = -aj * S11 - bj * S12
+        v0 = dinv[j] - aj * v1 - bj * v2
+        tr += v0 * p0[j] + 2.0 * (v1 * p1[j] + v2 * p2[j])
+        S22 = S11
+        S11 = v0
+        S12 = v1
+    return True, mu * tr

@@ -1,0 +1,399 @@
+r"""Cubic smoothing splines in O(n) with automatic (GCV) smoothing: :func:`smoothing_spline`.
+
+The spline minimises, per column of the data,
+
+.. math::
+    \sum_i (y_i - f(t_i))^2 + \lambda \int_{t_0}^{t_{n-1}} f''(t)^2\,dt ,
+
+which is the criterion of scipy's ``make_smoothing_spline`` (unit weights), so a given
+``lambda`` gives the same curve. The solution is the natural cubic spline with a knot at
+every sample, computed in Reinsch's form (:mod:`falconlfd.fitting._reinsch`): one
+pentadiagonal factorisation per trial ``lambda``, shared by all columns.
+
+Automatic smoothing selects :math:`\lambda` per column (axis) by one of two criteria,
+both computed exactly in O(n) per trial value (the trace by Hutchinson & de Hoog 1985):
+
+* **GCV** (Craven & Wahba 1979), scipy's criterion: minimise
+
+  .. math::
+      V(\lambda) = \frac{n \, \lVert (I - A(\lambda)) y \rVert^2}{\mathrm{tr}(I - A(\lambda))^2}.
+
+* **Discrepancy principle** (Morozov 1966; the criterion of Reinsch 1967), when the noise
+  standard deviation :math:`\sigma` is known: choose :math:`\lambda` so that the spline's
+  own residual-variance estimate equals it,
+
+  .. math::
+      \hat\sigma^2(\lambda) = \frac{\lVert (I - A(\lambda)) y \rVert^2}{\mathrm{tr}(I - A(\lambda))}
+      = \sigma^2 .
+
+  GCV assumes independent errors. Encoder quantisation breaks that: while the grip moves
+  slowly (the start and end of every reach, a still hand) successive samples share a
+  count, so the error is a correlated staircase that GCV takes for signal, and it
+  undersmooths by two to four decades of :math:`\lambda` (velocity errors 7 times, and
+  acceleration errors 70 times, the best attainable on scripted reaches). The
+  quantisation level is known, though, so the discrepancy principle applies, and it
+  lands within a factor 1.3 (velocity) and 1.2 (acceleration) of the best attainable
+  error on the same reaches (docs/trajectory-format.md, "Choice of the criterion").
+
+The search runs over :math:`\log_{10}\mu`, :math:`\mu = \lambda / \bar h^3`: a coarse scan
+on a fixed grid (all columns at once, one factorisation per grid point), then per column
+a bounded Brent minimisation (GCV) or a Brent root search (discrepancy) within the
+bracket the scan found. The scan guards against the local minima GCV curves can have.
+
+Symbols
+-------
+==========  ===========================================  ==========  =====
+symbol      meaning                                      shape       unit
+==========  ===========================================  ==========  =====
+``t``       sample times (knots)                         (n,)        s
+``Y``       samples, one column per axis                 (n, k)      any
+``lam``     smoothing parameter :math:`\lambda`          (k,)        s^3
+``mu``      scaled parameter :math:`\lambda/\bar h^3`    (k,)        1
+``g``       fitted values :math:`f(t_i)`                 (n, k)      as Y
+``M``       second derivatives :math:`f''(t_i)`          (n, k)      Y/s^2
+==========  ===========================================  ==========  =====
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ._smoothing import SmoothingSpec, p_from_lam, parse_smoothing
+
+__all__ = ["SmoothingSpline", "smoothing_spline", "gcv_score", "MIN_SAMPLES"]
+
+#: Fewest samples a smoothing spline is fitted to.
+MIN_SAMPLES = 5
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothingSpline:
+    """A fitted natural cubic smoothing spline (one or several columns).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Knots (the sample times).
+    g : ndarray, shape (n, k)
+        Spline values at the knots.
+    M : ndarray, shape (n, k)
+        Second derivatives at the knots (zero at both ends: natural spline).
+    lam : ndarray, shape (k,)
+        scipy's lambda of each column (s^3 for t in s).
+    mu : ndarray, shape (k,)
+        Scaled parameter ``lam / mean_spacing**3``.
+    gcv : ndarray, shape (k,)
+        GCV score :math:`V(\\lambda)` of each column (same unit as Y squared).
+    dof : ndarray, shape (k,)
+        Equivalent degrees of freedom :math:`\\mathrm{tr} A(\\lambda)`.
+    auto : bool
+        Whether lambda was chosen by GCV.
+    at_bound : ndarray of bool, shape (k,)
+        The selected lambda sits at an end of the search interval (the data may be too
+        noisy or too clean for the criterion; consider an explicit lambda).
+    criterion : str
+        ``"gcv"``, ``"discrepancy"`` or ``"fixed"`` (lambda given).
+    noise_std : ndarray, shape (k,), or None
+        The noise level the discrepancy criterion matched.
+    squeeze : bool
+        Whether the data were 1-D (then evaluation returns 1-D arrays).
+    """
+
+    t: np.ndarray
+    g: np.ndarray
+    M: np.ndarray
+    lam: np.ndarray
+    mu: np.ndarray
+    gcv: np.ndarray
+    dof: np.ndarray
+    auto: bool
+    at_bound: np.ndarray
+    criterion: str = "fixed"
+    noise_std: np.ndarray | None = None
+    squeeze: bool = False
+    _coef: tuple[np.ndarray, ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        h = np.diff(self.t)[:, None]
+        g, M = self.g, self.M
+        b = (g[1:] - g[:-1]) / h - h * (2.0 * M[:-1] + M[1:]) / 6.0
+        c = 0.5 * M[:-1]
+        d = (M[1:] - M[:-1]) / (6.0 * h)
+        object.__setattr__(self, "_coef", (g[:-1], b, c, d))
+
+    @property
+    def p(self) -> np.ndarray:
+        """MATLAB csaps ``p = 1 / (1 + lam)`` of each column, shape (k,)."""
+        return p_from_lam(self.lam)[0]
+
+    @property
+    def one_minus_p(self) -> np.ndarray:
+        """``1 - p = lam / (1 + lam)`` at full precision, shape (k,)."""
+        return p_from_lam(self.lam)[1]
+
+    @property
+    def cutoff_hz(self) -> np.ndarray:
+        """Half-gain frequency :math:`1/(2\\pi\\bar h\\mu^{1/4})` of the equivalent filter (Hz)."""
+        hbar = (self.t[-1] - self.t[0]) / (self.t.shape[0] - 1)
+        with np.errstate(divide="ignore"):
+            return 1.0 / (2.0 * math.pi * hbar * self.mu ** 0.25)
+
+    def __call__(self, tq, nu: int = 0) -> np.ndarray:
+        """Evaluate the ``nu``-th derivative (0, 1 or 2) at ``tq``; shape (len(tq), k).
+
+        Outside ``[t[0], t[-1]]`` the spline is continued linearly (natural ends).
+        """
+        return self.evaluate(tq, (nu,))[0]
+
+    def evaluate(self, tq, derivs: tuple[int, ...] = (0, 1, 2)) -> list[np.ndarray]:
+        """The derivatives ``derivs`` at times ``tq`` (s), sharing one knot search."""
+        tq = np.asarray(tq, dtype=float)
+        if tq.ndim != 1:
+            raise InputError(f"tq must be 1-D, got shape {tq.shape}")
+        if any(nu not in (0, 1, 2) for nu in derivs):
+            raise InputError(f"derivative orders must be 0, 1 or 2, got {derivs!r}")
+        a, b, c, d = self._coef
+        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.shape[0] - 2)
+        s = (tq - self.t[i])[:, None]
+        a, b, c, d = a[i], b[i], c[i], d[i]
+        # linear continuation outside the knots (f'' = 0 there)
+        lo = tq < self.t[0]
+        hi = tq > self.t[-1]
+        if lo.any() or hi.any():
+            c = np.where((lo | hi)[:, None], 0.0, c)
+            d = np.where((lo | hi)[:, None], 0.0, d)
+            if hi.any():
+                hN = self.t[-1] - self.t[-2]
+                aN, bN, cN, dN = (arr[-1] for arr in self._coef)
+                a = np.where(hi[:, None], aN + hN * (bN + hN * (cN + hN * dN)), a)
+                b = np.where(hi[:, None], bN + hN * (2.0 * cN + 3.0 * hN * dN), b)
+                s = np.where(hi[:, None], (tq - self.t[-1])[:, None], s)
+        out = []
+        for nu in derivs:
+            if nu == 0:
+                v = a + s * (b + s * (c + s * d))
+            elif nu == 1:
+                v = b + s * (2.0 * c + 3.0 * s * d)
+            else:
+                v = 2.0 * c + 6.0 * s * d
+            out.append(v[:, 0] if self.squeeze else v)
+        return out
+
+
+def _check_data(t, Y) -> tuple[np.ndarray, np.ndarray, bool]:
+    t = np.asarray(t, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    if t.ndim != 1:
+        raise InputError(f"t must have shape (n,), got shape {t.shape}")
+    squeeze = Y.ndim == 1
+    if squeeze:
+        Y = Y[:, None]
+    if Y.ndim != 2 or Y.shape[0] != t.shape[0]:
+        raise InputError(f"Y must have shape (n,) or (n, k) with n = len(t) = {t.shape[0]}, "
+                         f"got shape {np.shape(Y)}")
+    if t.shape[0] < MIN_SAMPLES:
+        raise InputError(f"a smoothing spline needs at least {MIN_SAMPLES} samples, got {t.shape[0]}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(Y))):
+        raise InputError("t and Y must be finite")
+    if not np.all(np.diff(t) > 0.0):
+        i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
+        raise InputError(f"t must be strictly increasing; t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r}")
+    return t, np.ascontiguousarray(Y), squeeze
+
+
+class _Problem:
+    """Structure shared by all trial lambdas and columns of one data set."""
+
+    def __init__(self, t: np.ndarray, Y: np.ndarray) -> None:
+        from . import _reinsch
+
+        self.k = _reinsch
+        n, ncol = Y.shape
+        self.n = n
+        self.hbar = (t[-1] - t[0]) / (n - 1)
+        self.bands = _reinsch.structure(np.diff(t) / self.hbar)
+        al, be, ga = self.bands[5:]
+        self.QtY = np.ascontiguousarray(_reinsch.qt_times(al, be, ga, Y))
+        m = n - 2
+        self.G = np.empty((m, ncol))
+        self.RES = np.empty((n, ncol))
+        self.work = tuple(np.empty(m) for _ in range(3))
+
+    def solve(self, mu: float, cols=None, trace: bool = True) -> tuple[np.ndarray, float]:
+        """RSS per column and tr(I - A) at ``mu`` (NaNs if the factorisation failed).
+
+        The solution (scaled second derivatives, residuals) stays in ``self._last``.
+        """
+        if cols is None:
+            QtY, G, RES = self.QtY, self.G, self.RES
+        else:
+            QtY = np.ascontiguousarray(self.QtY[:, cols])
+            G = np.empty(QtY.shape)
+            RES = np.empty((self.n, QtY.shape[1]))
+        rss = np.empty(QtY.shape[1])
+        ok, tr = self.k.gcv_terms(*self.bands, QtY, float(mu), trace, G, RES, rss, *self.work)
+        if not ok:
+            return np.full(QtY.shape[1], np.nan), math.nan
+        self._last = (G, RES)
+        return rss, tr
+
+    def gcv(self, mu: float, cols=None) -> np.ndarray:
+        rss, tr = self.solve(mu, cols)
+        return self.n * rss / (tr * tr)
+
+
+def _brent_log(f, lo: float, hi: float, xtol: float) -> tuple[float, float]:
+    from scipy.optimize import minimize_scalar
+
+    r = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": xtol})
+    return float(r.x), float(r.fun)
+
+
+def _noise(noise_std, ncol: int) -> np.ndarray | None:
+    if noise_std is None:
+        return None
+    s = np.broadcast_to(np.asarray(noise_std, dtype=float), (ncol,)).copy()
+    if not (np.all(np.isfinite(s)) and np.all(s > 0.0)):
+        raise InputError(f"noise_std must be positive and finite, got {noise_std!r}")
+    return s
+
+
+def _select(prob: _Problem, spec: SmoothingSpec, criterion: str, sigma: np.ndarray | None):
+    """log10(mu) per column and whether it sits at an end of the search interval."""
+    from scipy.optimize import brentq
+
+    ncol = prob.QtY.shape[1]
+    lo, hi = (math.log10(v) for v in spec.mu_bounds)
+    grid = np.arange(lo, hi + 0.5 * spec.grid_step, spec.grid_step)
+    grid[-1] = min(grid[-1], hi)
+    RSS = np.empty((grid.shape[0], ncol))
+    TR = np.empty(grid.shape[0])
+    for j, e in enumerate(grid):
+        RSS[j], TR[j] = prob.solve(10.0 ** e)
+    valid = np.isfinite(TR) & (TR > 0.0)
+    if not valid.any():
+        raise InputError("automatic smoothing failed: no trial lambda gave a valid fit")
+    logmu = np.empty(ncol)
+    at_bound = np.zeros(ncol, dtype=bool)
+    for c in range(ncol):
+        if criterion == "gcv":
+            score = np.where(valid, prob.n * RSS[:, c] / np.where(valid, TR, 1.0) ** 2, np.inf)
+            j = int(np.argmin(score))
+            a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.shape[0] - 1)]
+
+            def f(e: float, c: int = c) -> float:
+                v = prob.gcv(10.0 ** e, [c])[0]
+                return v if np.isfinite(v) else math.inf
+
+            e, v = _brent_log(f, a, b, spec.xtol)
+            logmu[c] = e if v <= score[j] else grid[j]  # never worse than the scan
+        else:
+            s2 = sigma[c] ** 2
+            F = np.where(valid, np.log(np.maximum(RSS[:, c], 1e-300) / (s2 * np.where(valid, TR, 1.0))),
+                         np.nan)
+            above = np.flatnonzero(valid & (F >= 0.0))
+            if above.size == 0:  # smoother than the noise level even at the top: smoothest fit
+                logmu[c] = grid[np.flatnonzero(valid)[-1]]
+            elif above[0] == 0 or not valid[above[0] - 1]:
+                logmu[c] = grid[above[0]]
+            else:
+                j = int(above[0])
+
+                def F1(e: float, c: int = c, s2: float = s2) -> float:
+                    rss, tr = prob.solve(10.0 ** e, [c])
+                    return math.log(max(rss[0], 1e-300) / (s2 * tr))
+
+                logmu[c] = brentq(F1, grid[j - 1], grid[j], xtol=spec.xtol)
+        at_bound[c] = logmu[c] - lo < 2 * spec.xtol or hi - logmu[c] < 2 * spec.xtol
+    return logmu, at_bound
+
+
+def smoothing_spline(t, Y, smoothing: str | SmoothingSpec | None = "auto", *,
+                     noise_std=None) -> SmoothingSpline:
+    """Fit a natural cubic smoothing spline to each column of ``Y``.
+
+    Parameters
+    ----------
+    t : array-like, shape (n,)
+        Strictly increasing sample times (s); need not be uniform (jitter, gaps).
+    Y : array-like, shape (n,) or (n, k)
+        Samples; each column is smoothed on its own.
+    smoothing : str or SmoothingSpec
+        ``"auto"``, ``"gcv"``, ``"noise=..."``, ``"p=..."``, ``"lambda=..."`` or a
+        :class:`SmoothingSpec`; see :mod:`falconlfd.fitting._smoothing`.
+    noise_std : float or array-like of shape (k,), optional
+        Known noise standard deviation of each column (unit of ``Y``): with it,
+        ``"auto"`` uses the discrepancy principle; without it, GCV. A ``noise_std`` in
+        the spec takes precedence.
+
+    Returns
+    -------
+    SmoothingSpline
+
+    Raises
+    ------
+    InputError
+        Bad shapes, fewer than :data:`MIN_SAMPLES` samples, non-finite values, times not
+        strictly increasing, or the discrepancy criterion without a noise level.
+
+    Notes
+    -----
+    Cost O(n) per trial lambda; automatic mode tries about 30 values on the shared scan
+    and about 10 per column in the refinement. With numba (the ``fast`` extra) 10,000
+    samples and three columns take a few milliseconds.
+    """
+    spec = parse_smoothing(smoothing)
+    t, Y, squeeze = _check_data(t, Y)
+    ncol = Y.shape[1]
+    sigma = _noise(spec.noise_std if spec.noise_std is not None else noise_std, ncol)
+    criterion = spec.criterion
+    if criterion == "auto":
+        criterion = "discrepancy" if sigma is not None else "gcv"
+    if spec.auto and criterion == "discrepancy" and sigma is None:
+        raise InputError("the discrepancy criterion needs the noise level (noise_std)")
+    prob = _Problem(t, Y)
+    h3 = prob.hbar ** 3
+    if spec.auto:
+        logmu, at_bound = _select(prob, spec, criterion, sigma)
+        mu = 10.0 ** logmu
+    else:
+        criterion = "fixed"
+        mu = np.full(ncol, spec.lam / h3)
+        at_bound = np.zeros(ncol, dtype=bool)
+    # final solve: all columns at once for an explicit lambda, column by column otherwise
+    groups = [list(range(ncol))] if not spec.auto else [[c] for c in range(ncol)]
+    g = np.empty_like(Y)
+    M = np.zeros_like(Y)
+    gcv = np.empty(ncol)
+    dof = np.empty(ncol)
+    for cols in groups:
+        m_c = mu[cols[0]]
+        rss, tr = prob.solve(m_c, cols)
+        if not np.isfinite(tr):
+            raise InputError(f"the smoothing spline system is not positive definite at "
+                             f"lambda = {m_c * h3:.3g} (mu = {m_c:.3g})")
+        G, RES = prob._last
+        g[:, cols] = Y[:, cols] - RES
+        M[1:-1, cols] = G / prob.hbar ** 2
+        gcv[cols] = prob.n * rss / (tr * tr) if tr > 0 else math.nan
+        dof[cols] = prob.n - tr
+    return SmoothingSpline(t=t, g=g, M=M, lam=mu * h3, mu=mu, gcv=gcv, dof=dof, auto=spec.auto,
+                           at_bound=at_bound, criterion=criterion,
+                           noise_std=sigma if criterion == "discrepancy" else None, squeeze=squeeze)
+
+
+def gcv_score(t, Y, lam) -> np.ndarray:
+    """GCV score :math:`V(\\lambda)` of each column of ``Y`` at scipy's ``lam`` (scalar or (k,)).
+
+    Lets one compare lambdas chosen elsewhere (scipy, MATLAB) on this criterion.
+    """
+    t, Y, _ = _check_data(t, Y)
+    lam = np.broadcast_to(np.asarray(lam, dtype=float), (Y.shape[1],))
+    if not (np.all(np.isfinite(lam)) and np.all(lam >= 0.0)):
+        raise InputError(f"lam must be finite and >= 0, got {lam!r}")
+    prob = _Problem(t, Y)
+    return np.array([prob.gcv(lam[c] / prob.hbar ** 3, [c])[0] for c in range(Y.shape[1])])

@@ -1,0 +1,195 @@
+r"""A fitted trajectory: the desired motion the replay loop tracks.
+
+The paper stores :math:`(q, \dot q, \ddot q, t_s)` for reproduction mode; the adaptive
+controller (paper eq. 9) needs the Cartesian :math:`x_d, \dot x_d, \ddot x_d`. Both are
+kept, on one time grid (uniform at the control rate when produced by
+:func:`falconlfd.fitting.fit_trajectory`).
+
+Symbols
+-------
+========  ================================  ========  ========
+symbol    meaning                           shape     unit
+========  ================================  ========  ========
+``t``     times, strictly increasing        (N,)      s
+``x``     position :math:`x_d`              (N, 3)    m
+``xd``    velocity :math:`\dot x_d`         (N, 3)    m/s
+``xdd``   acceleration :math:`\ddot x_d`    (N, 3)    m/s^2
+``q``     actuated angles                   (N, 3)    rad
+``qd``    joint rates (paper eq. 1)         (N, 3)    rad/s
+``qdd``   joint accelerations               (N, 3)    rad/s^2
+========  ================================  ========  ========
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Trajectory", "MIN_TRAJECTORY_SAMPLES"]
+
+#: Fewest samples a trajectory may hold.
+MIN_TRAJECTORY_SAMPLES = 2
+#: Relative spread of the time steps below which the grid counts as uniform.
+_UNIFORM_RTOL = 1e-6
+
+_FIELDS = ("x", "xd", "xdd", "q", "qd", "qdd")
+
+
+def _frozen(name: str, value, n: int | None) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf":
+        raise InputError(f"{name} must be numeric, got dtype {arr.dtype}")
+    arr = np.array(arr, dtype=float, copy=True)
+    if n is None:
+        if arr.ndim != 1:
+            raise InputError(f"{name} must have shape (N,), got shape {arr.shape}")
+    elif arr.shape != (n, 3):
+        raise InputError(f"{name} must have shape (N, 3) with N = len(t) = {n}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = tuple(int(v) for v in np.argwhere(~np.isfinite(arr))[0])
+        raise InputError(f"{name} must be finite; {name}{list(bad)} = {arr[bad]}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Desired motion in Cartesian and joint space on one time grid.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+    x, xd, xdd, q, qd, qdd : ndarray, shape (N, 3)
+        See the module docstring.
+    meta : dict
+        Fit settings, the smoothing chosen, the source demonstration; JSON-serialisable.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, non-numeric or non-finite values, fewer than
+        :data:`MIN_TRAJECTORY_SAMPLES` samples, or times not strictly increasing.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    xdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = _frozen("t", self.t, None)
+        n = t.shape[0]
+        if n < MIN_TRAJECTORY_SAMPLES:
+            raise InputError(f"a trajectory needs at least {MIN_TRAJECTORY_SAMPLES} samples, got {n}")
+        dt = np.diff(t)
+        if not np.all(dt > 0.0):
+            i = int(np.flatnonzero(~(dt > 0.0))[0])
+            raise InputError(f"t must be strictly increasing; t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r}")
+        object.__setattr__(self, "t", t)
+        for name in _FIELDS:
+            object.__setattr__(self, name, _frozen(name, getattr(self, name), n))
+        if not isinstance(self.meta, dict):
+            raise InputError(f"meta must be a dict, got {type(self.meta).__name__}")
+        object.__setattr__(self, "meta", dict(self.meta))
+        # replay lookup: one (N, 9) table [x | xd | xdd]; uniform grids use index arithmetic
+        table = np.ascontiguousarray(np.hstack([self.x, self.xd, self.xdd]))
+        table.setflags(write=False)
+        step = (t[-1] - t[0]) / (n - 1)
+        uniform = bool(np.all(np.abs(dt - step) <= _UNIFORM_RTOL * step))
+        object.__setattr__(self, "_table", table)
+        object.__setattr__(self, "_t0", float(t[0]))
+        object.__setattr__(self, "_t1", float(t[-1]))
+        object.__setattr__(self, "_inv_step", 1.0 / step if uniform else math.nan)
+        object.__setattr__(self, "_uniform", uniform)
+        object.__setattr__(self, "_last", n - 1)
+
+    # ------------------------------------------------------------------ summaries
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` (s)."""
+        return self._t1 - self._t0
+
+    @property
+    def rate(self) -> float:
+        """Samples per second of the grid, ``(N - 1) / duration`` (Hz)."""
+        return self._last / self.duration
+
+    @property
+    def uniform(self) -> bool:
+        """Whether the time grid is uniform (then :meth:`reference` uses index arithmetic)."""
+        return self._uniform
+
+    @property
+    def start(self) -> np.ndarray:
+        """Position at ``t[0]`` (m), shape (3,)."""
+        return self.x[0].copy()
+
+    @property
+    def end(self) -> np.ndarray:
+        """Position at ``t[-1]`` (m), shape (3,)."""
+        return self.x[-1].copy()
+
+    @property
+    def peak_speed(self) -> float:
+        """Largest Cartesian speed on the grid (m/s)."""
+        return float(np.sqrt(np.max(np.einsum("ij,ij->i", self.xd, self.xd))))
+
+    @property
+    def n_samples(self) -> int:
+        """Number of grid points N."""
+        return self._last + 1
+
+    # ------------------------------------------------------------------ replay
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired ``(x_d, xd_d, xdd_d)`` at time ``t`` (s), each shape (3,), new arrays.
+
+        Linear interpolation between grid points (index arithmetic on a uniform grid, a
+        bisection otherwise). Before ``t[0]`` the start is held at rest, after ``t[-1]``
+        the end: position held, velocity and acceleration zero. Cheap enough for the
+        1 kHz loop (a few microseconds, no scipy call).
+        """
+        if not (self._t0 < t < self._t1):
+            if t != t:
+                raise InputError("reference time must not be NaN")
+            row = self._table[0] if t <= self._t0 else self._table[self._last]
+            if t == self._t0 or t == self._t1:  # exactly on an end sample
+                r = row.copy()
+                return r[0:3], r[3:6], r[6:9]
+            return row[0:3].copy(), np.zeros(3), np.zeros(3)  # held at rest
+        if self._uniform:
+            u = (t - self._t0) * self._inv_step
+            i = int(u)
+            if i >= self._last:
+                i = self._last - 1
+            w = u - i
+        else:
+            i = int(np.searchsorted(self.t, t, side="right")) - 1
+            w = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
+        a = self._table[i]
+        r = a + w * (self._table[i + 1] - a)
+        return r[0:3], r[3:6], r[6:9]
+
+    def sample(self, tq) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised :meth:`reference`: ``(x_d, xd_d, xdd_d)`` at times ``tq``, each (M, 3)."""
+        tq = np.asarray(tq, dtype=float)
+        if tq.ndim != 1 or not np.all(np.isfinite(tq)):
+            raise InputError(f"tq must be a finite 1-D array, got shape {tq.shape}")
+        out = np.empty((tq.shape[0], 9))
+        for c in range(9):
+            out[:, c] = np.interp(tq, self.t, self._table[:, c])
+        outside = (tq < self._t0) | (tq > self._t1)
+        out[outside, 3:] = 0.0
+        return out[:, 0:3], out[:, 3:6], out[:, 6:9]
+
+    def __repr__(self) -> str:
+        return (f"Trajectory(N={self.n_samples}, duration={self.duration:.3f} s, "
+                f"rate={self.rate:.6g} Hz)")
