@@ -11,7 +11,7 @@ doi:10.1109/87.880606 — designed for exactly this problem (haptic devices with
 encoders). For each joint it looks back over the last ``n`` samples and fits a line by
 least squares; it takes the largest ``n`` (up to ``max_window``) for which every sample of
 the window lies within the uncertainty band ``d`` of the line (half a tick of quantisation
-plus any noise margin). When the joint moves fast the window shrinks (little lag); when it
+and the one-tick margin explained below). When the joint moves fast the window shrinks (little lag); when it
 creeps or rests the window grows (little noise). The slope of the line is the velocity.
 Sample times are used as measured, so loop jitter is tolerated.
 
@@ -94,13 +94,18 @@ class VelocityEstimator:
     method : {"foaw", "difference", "exact"}
         The estimator (see the module docstring).
     max_window : int
-        Longest FOAW window in samples (at 1 kHz, 25 samples is 25 ms).
+        Longest FOAW window in samples (at 1 kHz, 30 samples is 30 ms).
     band_ticks : float
-        FOAW uncertainty band ``d`` in ticks: 0.5 for pure quantisation; raise it when the
-        encoders are noisy.
+        FOAW uncertainty band ``d`` in ticks. Quantisation alone needs 0.5; with exactly 0.5
+        the least-squares line is rejected right after each new tick of a slow motion (the
+        older, flat samples pull it off by more than half a tick) and the estimate drops to
+        zero between ticks. One tick (the default) removes that: on a quantised sine it cut
+        the RMS rate error from 0.019 to 0.007 rad/s, and at a steady 0.1 rad/s the worst
+        error from 0.1 to 0.01 rad/s (tests/test_estimation.py data). Raise it further
+        when the encoders are noisy.
     """
 
-    def __init__(self, method: str = "foaw", *, max_window: int = 25, band_ticks: float = 0.55) -> None:
+    def __init__(self, method: str = "foaw", *, max_window: int = 30, band_ticks: float = 1.0) -> None:
         if method not in ESTIMATORS:
             raise InputError(f"velocity estimator must be one of {', '.join(ESTIMATORS)}, got {method!r}")
         if int(max_window) < 2:

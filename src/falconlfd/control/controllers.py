@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 #: Default Lambda (1/s) for every axis; see docs/control.md for the trade-off measured.
-DEFAULT_LAMBDA = 60.0
+DEFAULT_LAMBDA = 100.0
 #: Names accepted by :func:`make_controller`.
 CONTROLLERS = ("adaptive", "computed_torque", "pd", "gravity")
 
@@ -60,8 +60,11 @@ class ControllerError(FalconError, RuntimeError):
 
 
 def _diag3(value, name: str) -> np.ndarray:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy() if np.ndim(value) <= 1 else None
-    if arr is None or arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    except (ValueError, TypeError):
+        arr = None
+    if arr is None or not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise InputError(f"{name} must be a non-negative number or 3 numbers (a diagonal), got {value!r}")
     return arr
 
@@ -152,7 +155,7 @@ class TrackingController(_Measured):
     law : {"consistent", "paper"}
         The update law: the one the Lyapunov proof supports (default) or the paper's
         printed eq. (14).
-    friction : {"desired", "estimated", "exact", "none"}
+    friction : {"reference", "desired", "estimated", "exact", "none"}
         Friction compensation source (see :mod:`falconlfd.control.laws`).
     friction_eps : float
         Joint rate (rad/s) of the tanh smoothing of the friction compensation.
@@ -168,7 +171,7 @@ class TrackingController(_Measured):
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, Lambda=DEFAULT_LAMBDA, K_d=20.0,
                  k: float = 500.0, gamma0: float = 0.5, m_bar: float | None = None, adapt: bool = True,
-                 law: str = "consistent", friction: str = "desired", friction_eps: float = 0.05,
+                 law: str = "consistent", friction: str = "reference", friction_eps: float = 0.1,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
                  fk_tol: float = 1e-10) -> None:
         super().__init__(params, estimator, fk_tol, dt)
@@ -214,17 +217,12 @@ class TrackingController(_Measured):
 
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
         h = self._measure(reading)
-        ok, reg_r, reg_d, s_y = laws.tracking_step(
+        ok, self.gamma_hat = laws.tracking_step(
             self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
-            self.m_hat, self._fmode, self.friction_eps, self.estimator.qd, self._e, self._s, self._tau)
+            self.gamma_hat, self.m_bar, self.k, self._law, self.adapt, h, self._fmode, self.friction_eps,
+            self.estimator.qd, self._e, self._s, self._tau)
         if not ok:
             raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")
-        if self.adapt:
-            if self._law == 0:  # consistent form: -(m_bar / k) s^T (x_ddot_r + g)
-                rate = -(self.m_bar / self.k) * reg_r
-            else:  # paper eq. (14) as printed: -(1 / k) s^T (m_bar x_ddot_d + g)
-                rate = -(self.m_bar * reg_d + self.params.g * s_y) / self.k
-            self.gamma_hat = min(1.0, max(0.0, self.gamma_hat + h * rate))  # projection onto [0, 1]
         st = self.state
         st.e = self._e.copy()
         st.s = self._s.copy()

@@ -25,11 +25,15 @@ and the update law as :math:`-(1/k) s^T (\bar m \ddot x_d + g)` (eq. 14), which 
 :math:`\bar m` on g and the :math:`-\Lambda\dot e` term; the latter is available as
 ``law = 1`` for comparison.
 
-Friction compensation :math:`\sigma` (a joint vector times :math:`c_s`) must not chatter on
-quantised velocity: mode 1 (default) takes the sign of the *desired* joint rate
-:math:`J \dot x_d` (noise-free), smoothed as :math:`\tanh(\dot q_d / \varepsilon)`; mode 2
-the estimated rate, smoothed the same way; mode 3 the exact sign of the estimated rate
-(for ideal-plant checks); mode 0 none.
+Friction compensation :math:`c_s \sigma` (the model's :math:`D_x`) must not chatter on
+quantised velocity, so it never takes the sign of the raw velocity estimate. Mode 4
+(``"reference"``, the default) uses the reference joint rate :math:`J \dot x_r =
+J(\dot x_d - \Lambda e)`, smoothed as :math:`\tanh(J\dot x_r / \varepsilon)`: it follows
+the desired motion and, when the grip sticks away from the target, pushes it back
+through the friction band (without it, stiction plus the payload integrator hunts; see
+docs/control.md). Mode 1 (``"desired"``) uses :math:`J \dot x_d` alone, mode 2
+(``"estimated"``) the estimated rate, mode 3 (``"exact"``) the exact sign of the estimated
+rate (for ideal-plant checks), mode 0 none.
 """
 
 from __future__ import annotations
@@ -57,14 +61,18 @@ def measure(q, qd, guess, tol, x, v, J, Jd):
 
 
 @K.jit
-def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, m_hat, fric_mode, eps, qd_est,
-                  e, s, tau):
-    """Torque of the inverse-dynamics tracking law into ``tau``; also writes e and s.
+def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar, k, law, adapt, h,
+                  fric_mode, eps, qd_est, e, s, tau):
+    """One step of the tracking law: update gamma_hat, then the torque into ``tau``.
 
-    ``P`` is the parameter vector of :func:`falconlfd.sim.params_vector` (nominal model),
-    ``Lam`` and ``Kd`` the diagonals of Lambda and K_d. Returns ``(ok, reg_r, reg_d, s_y)``:
-    ``reg_r = s^T (x_ddot_r + g)`` (the consistent update law's regressor), and
-    ``reg_d = s^T x_ddot_d`` and ``s_y = s^T [0, g, 0] / g`` for the paper's printed law.
+    ``P`` is :func:`falconlfd.dynamics.params_vector` of the nominal model, ``Lam`` and
+    ``Kd`` the diagonals of Lambda and K_d, ``h`` the time since the last step. The
+    estimate is updated first, from this step's ``s`` (law 0: the consistent
+    ``-(m_bar / k) s^T (x_ddot_r + g)``; law 1: the paper's printed
+    ``-(1 / k) s^T (m_bar x_ddot_d + g)``), projected onto [0, 1], and the torque uses the
+    updated value: the update then sees the same ``s`` the torque acts on, which keeps the
+    discrete-time Lyapunov function non-increasing to O(h^2). Writes e and s. Returns
+    ``(ok, gamma_hat_new)``.
     """
     c_m, c_I, c_d, c_s, g = P[0], P[1], P[2], P[3], P[5]
     xr_d = np.empty(3)
@@ -75,12 +83,23 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, m_hat, fric_mode
         s[i] = ed + Lam[i] * e[i]
         xr_d[i] = xd_d[i] - Lam[i] * e[i]
         xr_dd[i] = xdd_d[i] - Lam[i] * ed
+    if adapt:
+        if law == 0:  # consistent form (FALCON.md section 7)
+            rate = -(m_bar / k) * (s[0] * xr_dd[0] + s[1] * (xr_dd[1] + g) + s[2] * xr_dd[2])
+        else:  # paper eq. (14) as printed
+            rate = -(m_bar * (s[0] * xdd_d[0] + s[1] * xdd_d[1] + s[2] * xdd_d[2]) + g * s[1]) / k
+        gamma_hat = gamma_hat + h * rate
+        if gamma_hat > 1.0:  # projection onto [0, 1]
+            gamma_hat = 1.0
+        elif gamma_hat < 0.0:
+            gamma_hat = 0.0
+    m_hat = gamma_hat * m_bar
     # Cartesian part through J^-T: m_hat (x_ddot_r + g) - K_d s
     fx = m_hat * xr_dd[0] - Kd[0] * s[0]
     fy = m_hat * (xr_dd[1] + g) - Kd[1] * s[1]
     fz = m_hat * xr_dd[2] - Kd[2] * s[2]
     if not K.solve3T(J, fx, fy, fz, tau):
-        return False, 0.0, 0.0, 0.0
+        return False, gamma_hat
     for i in range(3):
         jxdd = J[i, 0] * xr_dd[0] + J[i, 1] * xr_dd[1] + J[i, 2] * xr_dd[2]
         jdxd = Jd[i, 0] * xr_d[0] + Jd[i, 1] * xr_d[1] + Jd[i, 2] * xr_d[2]
@@ -96,10 +115,7 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, m_hat, fric_mode
             tau[i] += c_s * (1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0))
         elif fric_mode == 4:
             tau[i] += c_s * math.tanh(jxd / eps)
-    # regressors of the two update laws
-    reg_r = s[0] * xr_dd[0] + s[1] * (xr_dd[1] + g) + s[2] * xr_dd[2]
-    reg_d = s[0] * xdd_d[0] + s[1] * xdd_d[1] + s[2] * xdd_d[2]
-    return True, reg_r, reg_d, s[1]
+    return True, gamma_hat
 
 
 @K.jit

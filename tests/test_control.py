@@ -1,0 +1,192 @@
+"""Controllers: the law against an independent computation, the Lyapunov function, adaptation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from falconlfd import _kernels
+from falconlfd import dynamics as dyn
+from falconlfd import kinematics as kin
+from falconlfd.control import Controller, ControllerError, make_controller
+from falconlfd.control.laws import tracking_step
+from falconlfd.errors import InputError
+from falconlfd.plant import Reading
+from falconlfd.sim import FalconSimulator, PayloadSchedule, SimConfig
+
+P0 = np.array([0.005, -0.052, 0.108])
+P1 = np.array([0.0, 0.05, 0.14])
+Z = np.zeros(3)
+
+
+def reach(t, T=2.0, p0=P0, p1=P1):
+    u = min(max(t / T, 0.0), 1.0)
+    s = 10 * u**3 - 15 * u**4 + 6 * u**5
+    sd = (30 * u**2 - 60 * u**3 + 30 * u**4) / T
+    sdd = (60 * u - 180 * u**2 + 120 * u**3) / T**2
+    d = p1 - p0
+    return p0 + s * d, sd * d, sdd * d
+
+
+def test_law_matches_the_cartesian_model():
+    # tau = J^-T (M_x_hat x_ddot_r + S_x x_dot_r + G_x_hat + D_x - K_d s), computed with numpy
+    rng = np.random.default_rng(0)
+    P = dyn.PAPER_PARAMETERS
+    for _ in range(50):
+        x = P0 + rng.normal(scale=0.01, size=3)
+        v = rng.normal(scale=0.05, size=3)
+        x_d = x + rng.normal(scale=1e-3, size=3)
+        xd_d, xdd_d = rng.normal(scale=0.05, size=3), rng.normal(size=3)
+        Lam, Kd, m_hat = np.array([80.0, 100.0, 120.0]), np.array([20.0, 30.0, 40.0]), 700.0
+        q, J = kin.inverse_kinematics_and_jacobian(x)
+        Jd = kin.jacobian_derivative(x, v)
+        e, s, tau = np.empty(3), np.empty(3), np.empty(3)
+        qd = J @ v
+        ok, gamma = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd,
+                                  m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 3, 0.1, qd, e, s, tau)
+        assert ok and gamma == m_hat / 1000.0
+        e_ref = x - x_d
+        s_ref = (v - xd_d) + Lam * e_ref
+        xr_d = xd_d - Lam * e_ref
+        xr_dd = xdd_d - Lam * (v - xd_d)
+        M, S, D, G = dyn.cartesian_model(x, v, P.with_mass(m_hat))
+        F = M @ xr_dd + S @ xr_d + G + D - Kd * s_ref
+        np.testing.assert_allclose(tau, np.linalg.solve(J.T, F), rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(s, s_ref, atol=1e-15)
+        # the consistent update law: gamma_dot = -(m_bar / k) s^T (x_ddot_r + g)
+        _, g1 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.5, 1000.0,
+                              500.0, 0, True, 1e-3, 3, 0.1, qd, e, s, tau)
+        expected = 0.5 - 1e-3 * (1000.0 / 500.0) * s_ref @ (xr_dd + [0.0, P.g, 0.0])
+        assert g1 == pytest.approx(min(1.0, max(0.0, expected)), rel=1e-12)
+
+
+def _replay(name, cfg, payload, T=2.0, duration=2.5, **opts):
+    sim = FalconSimulator(cfg, payload=payload, seed=0)
+    c = make_controller(name, params=cfg.params, dt=cfg.dt, **opts)
+    r = sim.reset(P0)
+    c.reset(r)
+    n = int(round(duration / cfg.dt))
+    qbuf, J = np.empty(3), np.empty((3, 3))
+    out = {"t": np.empty(n), "x": np.empty((n, 3)), "x_d": np.empty((n, 3)), "V": np.empty(n),
+           "gamma": np.empty(n), "m_true": np.empty(n)}
+    for i in range(n):
+        x_d, xd_d, xdd_d = reach(r.t, T)
+        gamma_before = getattr(c, "gamma_hat", np.nan)
+        m_true = sim.true_params.m + r.truth["payload"]
+        x, v = r.truth["x"], r.truth["v"]
+        lam = getattr(c, "Lambda", np.zeros(3))
+        s = (v - xd_d) + lam * (x - x_d)
+        _kernels.ik_jac(x[0], x[1], x[2], qbuf, J)  # M_x = c_I J^T J + m I (paper eq. 5a)
+        M = cfg.params.c_I * J.T @ J + m_true * np.eye(3)
+        k, m_bar = getattr(c, "k", 1.0), getattr(c, "m_bar", 1.0)
+        tau = c.step(r, x_d, xd_d, xdd_d)
+        gamma = getattr(c, "gamma_hat", gamma_before)  # updated from this s, used by this torque
+        out["V"][i] = 0.5 * s @ M @ s + 0.5 * k * (m_true / m_bar - gamma) ** 2
+        out["t"][i], out["x"][i], out["x_d"][i] = r.t, x, x_d
+        out["gamma"][i], out["m_true"][i] = gamma, m_true
+        r = sim.step(tau)
+    return out
+
+
+@pytest.mark.parametrize("dt, tol", [(2e-4, 1e-9), (1e-3, 1e-6)])
+def test_lyapunov_function_never_increases_in_the_ideal_plant(dt, tol):
+    # exact measurements, no friction, the 40 g toy on from the start (gamma_tilde(0) != 0)
+    cfg = SimConfig.ideal(dt=dt, substeps=1)
+    out = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), estimator="exact", friction="none")
+    V = out["V"]
+    assert V[0] > 10.0 and V[-1] < 1e-2 * V[0]
+    # V_dot = -s^T (K_d + c_d J^T J) s <= 0; at 1 kHz the zero-order hold adds O(dt^2) terms
+    assert np.diff(V).max() <= tol * V[0]
+
+
+def test_gamma_converges_under_persistent_excitation():
+    # a circle in the x-y plane, repeated: the regressor x_ddot_r + g keeps exciting gamma
+    cfg = SimConfig.ideal()
+    sim = FalconSimulator(cfg, payload=PayloadSchedule(initial=300.0))
+    c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none")
+    centre = np.array([0.0, 0.0, 0.12])
+    w, rad = 2 * np.pi * 0.8, 0.02
+
+    def ref(t):
+        c_, s_ = np.cos(w * t), np.sin(w * t)
+        return (centre + rad * np.array([c_, s_, 0.0]), rad * w * np.array([-s_, c_, 0.0]),
+                -rad * w * w * np.array([c_, s_, 0.0]))
+
+    r = sim.reset(ref(0.0)[0])
+    c.reset(r)
+    for _ in range(6000):
+        r = sim.step(c.step(r, *ref(r.t)))
+    assert c.gamma_hat == pytest.approx((486 + 300) / 972, rel=2e-3)
+
+
+def test_adaptive_beats_computed_torque_in_the_realistic_plant():
+    toy = PayloadSchedule.toy(40, 0.5, None)
+    res = {}
+    for name in ("adaptive", "computed_torque", "pd"):
+        out = _replay(name, SimConfig(), toy, T=2.5, duration=3.0)
+        err = np.linalg.norm(out["x"] - out["x_d"], axis=1)
+        res[name] = np.sqrt(np.mean(err**2))
+    assert res["adaptive"] < 0.2 * res["computed_torque"]
+    assert res["adaptive"] < 0.2 * res["pd"]
+
+
+def test_paper_printed_law_is_selectable_and_differs():
+    cfg = SimConfig.ideal()
+    a = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), duration=1.0, estimator="exact",
+                friction="none")
+    b = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), duration=1.0, estimator="exact",
+                friction="none", law="paper")
+    assert np.abs(a["gamma"] - b["gamma"]).max() > 1e-3
+
+
+def test_computed_torque_holds_nominal_mass_and_state_is_inspectable():
+    c = make_controller("computed_torque")
+    sim = FalconSimulator()
+    r = sim.reset(P0)
+    c.reset(r)
+    tau = c.step(r, P0, Z, Z)
+    assert isinstance(c, Controller)
+    assert c.state.m_hat == 486.0 and c.state.gamma_hat == 0.5
+    np.testing.assert_allclose(c.state.x, P0, atol=5e-5)  # within a tick of the truth
+    np.testing.assert_array_equal(c.state.tau, tau)
+    g = make_controller("gravity")
+    g.reset(r)
+    np.testing.assert_allclose(g.step(r), dyn.joint_torque(c.state.x, Z, Z) - 0.0, rtol=1e-3)
+
+
+def test_friction_compensation_does_not_chatter_at_rest():
+    # holding still with quantised encoders: torque steps stay far below c_s = 112
+    sim = FalconSimulator()
+    c = make_controller("adaptive")
+    r = sim.reset(P0)
+    c.reset(r)
+    taus = []
+    for _ in range(2000):
+        tau = c.step(r, P0, Z, Z)
+        taus.append(tau.copy())
+        r = sim.step(tau)
+    steps = np.abs(np.diff(np.array(taus[500:]), axis=0))
+    assert np.sqrt(np.mean(steps**2)) < 10.0
+
+
+def test_errors():
+    with pytest.raises(InputError, match="unknown controller 'mpc'"):
+        make_controller("mpc")
+    with pytest.raises(InputError, match="controller 'pd'"):
+        make_controller("pd", Lambda=3.0)
+    with pytest.raises(InputError, match="gamma0 must be in"):
+        make_controller("adaptive", gamma0=1.5)
+    with pytest.raises(InputError, match="Lambda must be a non-negative number"):
+        make_controller("adaptive", Lambda=[1.0, 2.0])
+    with pytest.raises(InputError, match="update law must be"):
+        make_controller("adaptive", law="other")
+    with pytest.raises(InputError, match="friction compensation must be one of"):
+        make_controller("adaptive", friction="magic")
+    with pytest.raises(InputError, match="adaptation constant k must be positive"):
+        make_controller("adaptive", k=0.0)
+    c = make_controller("adaptive")
+    with pytest.raises(ControllerError, match="cannot locate the grip"):
+        c.reset(Reading(t=0.0, ticks=(40000, 40000, 40000)))
+    c.reset(Reading(t=0.0, ticks=tuple(int(v) for v in kin.angles_to_ticks(kin.inverse_kinematics(P0)))))
+    with pytest.raises(ControllerError, match="forward kinematics failed"):
+        c.step(Reading(t=0.001, ticks=(40000, -40000, 40000)), P0, Z, Z)
