@@ -35,6 +35,9 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+from . import _fit  # noqa: E402,F401  (fit, show, export, recover; a block of its own for isort)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user mistakes into exit code 2 without a traceback."""
     try:

@@ -78,14 +78,10 @@ def _blend_to_rest(t: np.ndarray, X: np.ndarray, V: np.ndarray, A: np.ndarray, w
     """Blend into rest over the first ``w0`` and last ``w1`` seconds; returns rest points."""
     rests = []
     for side, w in ((0, w0), (1, w1)):
-        if side == 0:
-            sel = t <= t[0] + w
-            s = (t[sel] - t[0]) / w
-            sign = 1.0
-        else:
-            sel = t >= t[-1] - w
-            s = (t[-1] - t[sel]) / w
-            sign = -1.0
+        s = (t - t[0]) / w if side == 0 else (t[-1] - t) / w
+        sel = s < 1.0  # s = 1 and beyond is the fit itself
+        s = s[sel]
+        sign = 1.0 if side == 0 else -1.0
         f, fd, fdd = X[sel], V[sel], A[sel]
         xr = f.mean(axis=0)
         b, b1, b2 = _smoothstep(s)

@@ -387,13 +387,28 @@ def smoothing_spline(t, Y, smoothing: str | SmoothingSpec | None = "auto", *,
 
 
 def gcv_score(t, Y, lam) -> np.ndarray:
-    """GCV score :math:`V(\\lambda)` of each column of ``Y`` at scipy's ``lam`` (scalar or (k,)).
+    """GCV score :math:`V(\\lambda)` at scipy's ``lam``, to compare lambdas chosen elsewhere.
 
-    Lets one compare lambdas chosen elsewhere (scipy, MATLAB) on this criterion.
+    Parameters
+    ----------
+    t : array-like, shape (n,)
+    Y : array-like, shape (n,) or (n, k)
+    lam : float or array-like
+        For 1-D ``Y``, any number of lambdas (the result has their shape); for 2-D ``Y``,
+        one lambda for all columns or one per column.
+
+    Returns
+    -------
+    ndarray
+        Scores, shape of ``lam`` (1-D ``Y``) or (k,).
     """
-    t, Y, _ = _check_data(t, Y)
-    lam = np.broadcast_to(np.asarray(lam, dtype=float), (Y.shape[1],))
+    t, Y, squeeze = _check_data(t, Y)
+    lam = np.asarray(lam, dtype=float)
     if not (np.all(np.isfinite(lam)) and np.all(lam >= 0.0)):
         raise InputError(f"lam must be finite and >= 0, got {lam!r}")
     prob = _Problem(t, Y)
+    if squeeze:
+        flat = [prob.gcv(v / prob.hbar ** 3, [0])[0] for v in lam.reshape(-1)]
+        return np.array(flat).reshape(lam.shape)
+    lam = np.broadcast_to(lam, (Y.shape[1],))
     return np.array([prob.gcv(lam[c] / prob.hbar ** 3, [c])[0] for c in range(Y.shape[1])])
