@@ -128,8 +128,8 @@ def check_times(t: np.ndarray, name: str = "t") -> None:
     d = np.diff(t)
     if d.size and not np.all(d > 0.0):
         i = int(np.flatnonzero(~(d > 0.0))[0])
-        raise InputError(f"{name} must be strictly increasing; {name}[{i + 1}] = {t[i + 1]!r} "
-                         f"<= {name}[{i}] = {t[i]!r}")
+        raise InputError(f"{name} must be strictly increasing; {name}[{i + 1}] = {float(t[i + 1])!r} "
+                         f"<= {name}[{i}] = {float(t[i])!r}")
 
 
 @dataclass(frozen=True, eq=False)

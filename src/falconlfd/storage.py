@@ -258,7 +258,7 @@ def _read_group(f, path, name: str, fields: dict, min_samples: int) -> tuple[dic
     if not np.all(d > 0.0):
         i = int(np.flatnonzero(~(d > 0.0))[0])
         raise TrajectoryFileError(path, f"/{name}/t is not strictly increasing: t[{i + 1}] = "
-                                        f"{out['t'][i + 1]!r} <= t[{i}] = {out['t'][i]!r}")
+                                        f"{float(out['t'][i + 1])!r} <= t[{i}] = {float(out['t'][i])!r}")
     raw = g.attrs.get("meta", "{}")
     try:
         meta = json.loads(raw if isinstance(raw, str) else bytes(raw).decode())

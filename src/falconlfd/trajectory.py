@@ -93,7 +93,8 @@ class Trajectory:
         dt = np.diff(t)
         if not np.all(dt > 0.0):
             i = int(np.flatnonzero(~(dt > 0.0))[0])
-            raise InputError(f"t must be strictly increasing; t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r}")
+            raise InputError(f"t must be strictly increasing; t[{i + 1}] = {float(t[i + 1])!r} "
+                             f"<= t[{i}] = {float(t[i])!r}")
         object.__setattr__(self, "t", t)
         for name in _FIELDS:
             object.__setattr__(self, name, _frozen(name, getattr(self, name), n))

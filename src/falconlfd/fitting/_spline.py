@@ -201,7 +201,8 @@ def _check_data(t, Y) -> tuple[np.ndarray, np.ndarray, bool]:
         raise InputError("t and Y must be finite")
     if not np.all(np.diff(t) > 0.0):
         i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
-        raise InputError(f"t must be strictly increasing; t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r}")
+        raise InputError(f"t must be strictly increasing; t[{i + 1}] = {float(t[i + 1])!r} "
+                         f"<= t[{i}] = {float(t[i])!r}")
     return t, np.ascontiguousarray(Y), squeeze
 
 
