@@ -1,0 +1,121 @@
+"""``falconlfd fit``, ``show``, ``export`` and ``recover``: results, and errors as exit code 2."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from falconlfd.cli import main
+from falconlfd.demonstration import Demonstration
+from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration
+from falconlfd.storage import (
+    DemonstrationRecorder,
+    journal_path_for,
+    load_demonstration,
+    load_trajectory,
+    save_demonstration,
+)
+
+
+@pytest.fixture(scope="module")
+def demo_file(tmp_path_factory):
+    reach = MinimumJerkReach((0.005, -0.052, 0.108), (0.0, 0.05, 0.14), 0.8, t_start=0.3, seed=11)
+    demo, _ = scripted_demonstration(reach, idle_before=0.3, idle_after=0.3, seed=12)
+    p = tmp_path_factory.mktemp("cli") / "demo.h5"
+    save_demonstration(demo, p)
+    return p, demo
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_fit_writes_a_trajectory_with_its_source(tmp_path, demo_file, capsys):
+    demo_path, demo = demo_file
+    out = tmp_path / "traj.h5"
+    code, stdout, err = _run(capsys, "fit", demo_path, "-o", out, "--csv", tmp_path / "t.csv")
+    assert code == 0, err
+    assert "fitted" in stdout and "discrepancy" in stdout
+    traj = load_trajectory(out)
+    np.testing.assert_array_equal(traj.xd[[0, -1]], 0.0)  # rest to rest by default on the CLI
+    assert traj.meta["rest_to_rest"]["enabled"]
+    np.testing.assert_array_equal(load_demonstration(out).ticks, demo.ticks)
+    assert (tmp_path / "t.csv").read_text().startswith("t [s],")
+
+
+def test_fit_options(tmp_path, demo_file, capsys):
+    demo_path, _ = demo_file
+    out = tmp_path / "t500.h5"
+    code, _, err = _run(capsys, "fit", demo_path, "-o", out, "--smoothing", "p=0.99999", "--rate", 500,
+                        "--no-rest-to-rest", "--no-trim")
+    assert code == 0, err
+    traj = load_trajectory(out)
+    assert traj.rate == pytest.approx(500.0)
+    assert traj.meta["smoothing"]["requested"] == "p=0.99999"
+    assert not traj.meta["trim"]["enabled"] and not traj.meta["rest_to_rest"]["enabled"]
+    # default output name beside the demonstration
+    code, stdout, _ = _run(capsys, "fit", demo_path)
+    assert code == 0 and (demo_path.parent / "demo.traj.h5").exists()
+
+
+def test_show_summarises_and_plots(tmp_path, demo_file, capsys):
+    pytest.importorskip("matplotlib")
+    demo_path, _ = demo_file
+    out = tmp_path / "traj.h5"
+    assert _run(capsys, "fit", demo_path, "-o", out)[0] == 0
+    png = tmp_path / "plot.png"
+    code, stdout, err = _run(capsys, "show", out, "--plot", png)
+    assert code == 0, err
+    for word in ("duration", "start", "end", "peak speed", "Smoothing", "discrepancy", "cut-off"):
+        assert word in stdout
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, stdout, _ = _run(capsys, "show", demo_path)
+    assert code == 0 and "demonstration" in stdout and "gaps" in stdout
+
+
+def test_export_and_recover(tmp_path, demo_file, capsys):
+    demo_path, demo = demo_file
+    code, _, _ = _run(capsys, "export", demo_path, "-o", tmp_path / "d.csv")
+    assert code == 0 and len((tmp_path / "d.csv").read_text().splitlines()) == demo.n_samples + 1
+    target = tmp_path / "live.h5"
+    rec = DemonstrationRecorder(target, {"device": "cli test"})
+    for i in range(200):
+        rec.append(float(demo.t[i]), demo.ticks[i], 0)
+    rec.flush()
+    code, stdout, err = _run(capsys, "recover", journal_path_for(target))
+    assert code == 0, err
+    assert "recovered 200 samples" in stdout
+    assert load_demonstration(target).n_samples == 200
+    assert not journal_path_for(target).exists()
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["fit", "{tmp}/missing.h5"], "missing.h5: no such file"),
+    (["fit", "{demo}", "--smoothing", "fast"], "smoothing 'fast' not understood"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--rate", "-5"], "rate must be a positive"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--idle-threshold", "1.0"], "holds no motion"),
+    (["fit", "{text}"], "not a readable HDF5 file"),
+    (["show", "{tmp}/missing.h5"], "no such file"),
+    (["show", "{foreign}"], "not a falconlfd file"),
+    (["recover", "{text}"], "bad magic"),
+    (["fit", "{gappy}", "-o", "{tmp}/x.h5"], "without samples after t = "),
+    (["fit", "{demo}", "-o", "{tmp}/nodir/x.h5"], "does not exist"),
+])
+def test_errors_exit_2_with_one_line(tmp_path, demo_file, capsys, argv, match):
+    demo_path, demo = demo_file
+    (tmp_path / "text.txt").write_text("not hdf5")
+    with h5py.File(tmp_path / "foreign.h5", "w") as f:
+        f["data"] = np.arange(3)
+    keep = (demo.t < 0.5) | (demo.t > 0.65)
+    gappy = tmp_path / "gappy.h5"
+    save_demonstration(Demonstration.from_ticks(demo.t[keep], demo.ticks[keep]), gappy)
+    subs = {"tmp": tmp_path, "demo": demo_path, "text": tmp_path / "text.txt",
+            "foreign": tmp_path / "foreign.h5", "gappy": gappy}
+    code, out, err = _run(capsys, *[a.format(**subs) for a in argv])
+    assert code == 2
+    assert err.startswith("error: ") and match in err
+    assert "Traceback" not in err + out
+    assert err.count("\n") == 1
