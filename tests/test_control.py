@@ -43,7 +43,7 @@ def test_law_matches_the_cartesian_model():
         e, s, tau = np.empty(3), np.empty(3), np.empty(3)
         qd = J @ v
         ok, gamma = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd,
-                                  m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 3, 0.1, qd, e, s, tau)
+                                  m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau)
         assert ok and gamma == m_hat / 1000.0
         e_ref = x - x_d
         s_ref = (v - xd_d) + Lam * e_ref
@@ -55,7 +55,7 @@ def test_law_matches_the_cartesian_model():
         np.testing.assert_allclose(s, s_ref, atol=1e-15)
         # the consistent update law: gamma_dot = -(m_bar / k) s^T (x_ddot_r + g)
         _, g1 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.5, 1000.0,
-                              500.0, 0, True, 1e-3, 3, 0.1, qd, e, s, tau)
+                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau)
         expected = 0.5 - 1e-3 * (1000.0 / 500.0) * s_ref @ (xr_dd + [0.0, P.g, 0.0])
         assert g1 == pytest.approx(min(1.0, max(0.0, expected)), rel=1e-12)
 

@@ -13,8 +13,9 @@ the demonstrated (fitted) trajectory over the whole replay:
   (what a real Falcon would report, including the encoder quantisation);
 * for the adaptive controller, ``mass_settle_time_s``: after each payload change, the time
   from which the mass estimate ``m_hat = gamma_hat m_bar`` stays within 5 % of the true
-  effector mass (Table 1's m plus the toy) until the next change (``null`` if it never
-  settles), and ``mass_error_end_of_phase``: the relative error of ``m_hat`` at the end of
+  effector mass (Table 1's m plus the toy) until the next change or the end (``null`` if
+  it is outside the band at the end); ``mass_first_within_5pct_s``: when it first enters
+  that band; and ``mass_error_end_of_phase``: the relative error of ``m_hat`` at the end of
   each phase (before the toy, with the toy, after it).
 
 The same seed gives the same numbers (the simulation is deterministic given the seed).
@@ -59,14 +60,14 @@ class Scenario:
 
     start: tuple[float, float, float] = (0.005, -0.052, 0.108)
     end: tuple[float, float, float] = (0.0, 0.05, 0.14)
-    reach_duration: float = 6.0
+    reach_duration: float = 7.0
     idle: float = 0.5
     tremor_mm: float = 0.05
     toy_grams: float = 40.0
     toy_added: float = 1.5
     toy_removed: float | None = 5.0
     toy_ramp: float = 0.0
-    settle: float = 0.6
+    settle: float = 0.5
     controllers: tuple[str, ...] = ("adaptive", "computed_torque", "pd")
     Lambda: float = DEFAULT_LAMBDA
     K_d: float = 20.0
@@ -74,6 +75,9 @@ class Scenario:
     gamma0: float = 0.5
     m_bar: float = 2.0 * PAPER_PARAMETERS.m
     law: str = "consistent"
+    dead_zone: float = 0.0
+    friction_eps: float = 0.1
+    friction_correction_eps: float | None = None
     friction_compensation: str = "reference"
     estimator: str = "foaw"
     sim: SimConfig = field(default_factory=SimConfig)
@@ -102,7 +106,9 @@ class Scenario:
         if name == "pd":
             return {"estimator": self.estimator}
         return {"Lambda": self.Lambda, "K_d": self.K_d, "k": self.k, "gamma0": self.gamma0,
-                "m_bar": self.m_bar, "law": self.law, "friction": self.friction_compensation,
+                "m_bar": self.m_bar, "law": self.law, "dead_zone": self.dead_zone,
+                "friction_eps": self.friction_eps, "friction_correction_eps": self.friction_correction_eps,
+                "friction": self.friction_compensation,
                 "estimator": self.estimator}
 
     def settings(self) -> dict[str, Any]:
@@ -179,6 +185,14 @@ def settle_time(t: np.ndarray, estimate: np.ndarray, truth: np.ndarray, t_change
     return float(tt[i + 1] - t_change)
 
 
+def first_within(t: np.ndarray, estimate: np.ndarray, truth: np.ndarray, t_change: float, t_end: float,
+                 tol: float = 0.05) -> float | None:
+    """Time after ``t_change`` at which ``estimate`` first comes within ``tol`` of ``truth``."""
+    m = (t >= t_change) & (t < t_end)
+    ok = np.abs(estimate[m] - truth[m]) <= tol * np.abs(truth[m])
+    return float(t[m][np.argmax(ok)] - t_change) if ok.any() else None
+
+
 def _metrics(name: str, log, scenario: Scenario, m_true_base: float) -> dict[str, Any]:
     k0 = int(getattr(log, "start_index", 0))
     t = np.asarray(log.t)[k0:]
@@ -204,6 +218,8 @@ def _metrics(name: str, log, scenario: Scenario, m_true_base: float) -> dict[str
         bounds = [*changes, float(t[-1]) + 1e-9]
         out["mass_settle_time_s"] = [settle_time(t, m_hat, m_true, a, b)
                                      for a, b in itertools.pairwise(bounds)]
+        out["mass_first_within_5pct_s"] = [first_within(t, m_hat, m_true, a, b)
+                                           for a, b in itertools.pairwise(bounds)]
         ends = [*changes, float(t[-1])]
         phase_err = []
         for te in ends:

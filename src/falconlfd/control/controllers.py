@@ -171,7 +171,8 @@ class TrackingController(_Measured):
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, Lambda=DEFAULT_LAMBDA, K_d=20.0,
                  k: float = 500.0, gamma0: float = 0.5, m_bar: float | None = None, adapt: bool = True,
-                 law: str = "consistent", friction: str = "reference", friction_eps: float = 0.1,
+                 law: str = "consistent", dead_zone: float = 0.0, friction: str = "reference",
+                 friction_eps: float = 0.1, friction_correction_eps: float | None = None,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
                  fk_tol: float = 1e-10) -> None:
         super().__init__(params, estimator, fk_tol, dt)
@@ -191,6 +192,9 @@ class TrackingController(_Measured):
                              f"got {friction!r}")
         if not (friction_eps > 0):
             raise InputError(f"friction_eps must be positive, got {friction_eps!r}")
+        if not (dead_zone >= 0 and math.isfinite(dead_zone)):
+            raise InputError(f"dead_zone must be a non-negative speed (m/s), got {dead_zone!r}")
+        self.dead_zone = float(dead_zone)
         self.k = float(k)
         self.gamma0 = float(gamma0)
         self.adapt = bool(adapt)
@@ -199,6 +203,10 @@ class TrackingController(_Measured):
         self.friction = friction
         self._fmode = _FRICTION_MODES[friction]
         self.friction_eps = float(friction_eps)
+        fce = self.friction_eps if friction_correction_eps is None else float(friction_correction_eps)
+        if not (fce > 0):
+            raise InputError(f"friction_correction_eps must be positive, got {friction_correction_eps!r}")
+        self.friction_correction_eps = fce
         self.gamma_hat = self.gamma0
         self._e = np.empty(3)
         self._s = np.empty(3)
@@ -219,7 +227,8 @@ class TrackingController(_Measured):
         h = self._measure(reading)
         ok, self.gamma_hat = laws.tracking_step(
             self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
-            self.gamma_hat, self.m_bar, self.k, self._law, self.adapt, h, self._fmode, self.friction_eps,
+            self.gamma_hat, self.m_bar, self.k, self._law, self.adapt, h, self.dead_zone, self._fmode,
+            self.friction_eps, self.friction_correction_eps,
             self.estimator.qd, self._e, self._s, self._tau)
         if not ok:
             raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")

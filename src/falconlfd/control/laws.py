@@ -62,7 +62,7 @@ def measure(q, qd, guess, tol, x, v, J, Jd):
 
 @K.jit
 def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar, k, law, adapt, h,
-                  fric_mode, eps, qd_est, e, s, tau):
+                  dead_zone, fric_mode, eps, eps_c, qd_est, e, s, tau):
     """One step of the tracking law: update gamma_hat, then the torque into ``tau``.
 
     ``P`` is :func:`falconlfd.dynamics.params_vector` of the nominal model, ``Lam`` and
@@ -71,7 +71,12 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
     ``-(m_bar / k) s^T (x_ddot_r + g)``; law 1: the paper's printed
     ``-(1 / k) s^T (m_bar x_ddot_d + g)``), projected onto [0, 1], and the torque uses the
     updated value: the update then sees the same ``s`` the torque acts on, which keeps the
-    discrete-time Lyapunov function non-increasing to O(h^2). Writes e and s. Returns
+    discrete-time Lyapunov function non-increasing to O(h^2). ``dead_zone`` (m/s) is the
+    continuous dead zone of robust adaptive control: the rate is scaled by
+    ``max(0, 1 - dead_zone / |s|)``, so the estimate stops drifting while |s| is at the
+    level of the sensor's resolution (0 disables it). ``eps`` and ``eps_c`` are the
+    friction compensation's smoothing rates (rad/s) of the desired motion and of the
+    correction (mode 4). Writes e and s. Returns
     ``(ok, gamma_hat_new)``.
     """
     c_m, c_I, c_d, c_s, g = P[0], P[1], P[2], P[3], P[5]
@@ -88,6 +93,9 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
             rate = -(m_bar / k) * (s[0] * xr_dd[0] + s[1] * (xr_dd[1] + g) + s[2] * xr_dd[2])
         else:  # paper eq. (14) as printed
             rate = -(m_bar * (s[0] * xdd_d[0] + s[1] * xdd_d[1] + s[2] * xdd_d[2]) + g * s[1]) / k
+        if dead_zone > 0.0:
+            ns = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+            rate = 0.0 if ns <= dead_zone else rate * (1.0 - dead_zone / ns)
         gamma_hat = gamma_hat + h * rate
         if gamma_hat > 1.0:  # projection onto [0, 1]
             gamma_hat = 1.0
@@ -114,7 +122,8 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
             w = qd_est[i]
             tau[i] += c_s * (1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0))
         elif fric_mode == 4:
-            tau[i] += c_s * math.tanh(jxd / eps)
+            w = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
+            tau[i] += c_s * math.tanh(w / eps + (jxd - w) / eps_c)
     return True, gamma_hat
 
 
