@@ -366,7 +366,7 @@ def test_short_gaps_are_bridged_long_ones_fail(paper_demo):
     bridged = fit_trajectory(long, max_gap=0.2)
     assert bridged.meta["gaps"]["max_gap"] == 0.2
     # a long gap in the trimmed idle does not matter
-    fit_trajectory(_without(demo, -0.45, -0.3))
+    fit_trajectory(_without(demo, -0.49, -0.4))
 
 
 def test_jitter_is_tolerated_by_using_the_true_times():

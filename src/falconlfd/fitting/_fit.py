@@ -3,9 +3,10 @@ r"""Demonstration to trajectory: :func:`fit_trajectory`.
 The pipeline (paper section II, demonstration mode):
 
 1. **Find the motion** (``trim=True``): the samples farther than ``idle_threshold``
-   from the rest positions (:func:`~falconlfd.fitting._prepare.find_motion`); the fit
-   takes :data:`FIT_MARGIN` seconds of rest on each side as well, so the ends of the
-   natural spline (where it is least accurate) fall in the rest, not in the motion.
+   from the rest positions (:func:`~falconlfd.fitting._prepare.find_motion`), refined
+   as described in step 4; the trajectory keeps ``margin`` seconds of rest on each
+   side, and the fit takes :data:`FIT_MARGIN` seconds more data beyond that, so the
+   ends of the natural spline (where it is least accurate) fall outside the result.
 2. **Check gaps** (:func:`~falconlfd.fitting._prepare.check_gaps`): short ones are
    bridged by the spline (it uses the true sample times), long ones are an error.
 3. **Fit** a cubic smoothing spline per Cartesian axis
@@ -15,10 +16,13 @@ The pipeline (paper section II, demonstration mode):
    difference-based estimate when that is larger).
 4. **Evaluate** position, velocity and acceleration on a uniform grid at ``rate``,
    from ``margin`` seconds before the motion starts to ``margin`` after it ends. The
-   motion's start is refined on the fitted curve: the last instant before the onset at
-   which the fitted position is within the rest tolerance of the rest position (the
-   tolerance: a tenth of ``idle_threshold`` or three times the RMS excursion of the
-   fitted rest, whichever is larger).
+   motion's start (step 1) is refined on a heavily smoothed copy of the samples (a
+   triangular moving average :data:`DETECT_WINDOW` wide on each side, which removes
+   tremor and quantisation and cannot overshoot): the last instant
+   before the onset at which it is within the rest tolerance of the rest position (the
+   mean over the first 0.1 s; the tolerance is 2 % of ``idle_threshold``, 10 um by
+   default, or three times the RMS excursion in that first 0.1 s, whichever is larger).
+   The end is found the same way.
 5. **Rest to rest** (optional): over the ``margin`` of rest at each end the fit is
    blended into the rest position with the quintic smoothstep
    :math:`\beta(s) = 10s^3 - 15s^4 + 6s^5`,
@@ -43,14 +47,22 @@ from ..errors import InputError
 from ..trajectory import Trajectory
 from ._joint import joint_space
 from ._noise import difference_noise_std, encoder_noise_std
-from ._prepare import DEFAULT_IDLE_THRESHOLD, DEFAULT_MAX_GAP, DEFAULT_PROBE, check_gaps, find_motion
+from ._prepare import (
+    DEFAULT_IDLE_THRESHOLD,
+    DEFAULT_MAX_GAP,
+    DEFAULT_PROBE,
+    check_gaps,
+    find_motion,
+    triangular_smooth,
+)
 from ._smoothing import SmoothingSpec, parse_smoothing
 from ._spline import MIN_SAMPLES, SmoothingSpline, smoothing_spline
 
 __all__ = ["fit_trajectory", "FIT_MARGIN", "DEFAULT_MARGIN", "DEFAULT_RATE"]
 
-#: Rest (s) kept on each side of the motion for the fit itself.
-FIT_MARGIN = 0.3
+#: Data (s) fitted beyond each end of the trajectory, so the ends of the natural spline
+#: (where it is least accurate) fall outside what is returned.
+FIT_MARGIN = 0.15
 #: Rest (s) kept on each side of the motion in the trajectory.
 DEFAULT_MARGIN = 0.2
 #: Rest to rest blends over the outer half of the rest kept; the inner half is a guard
@@ -63,7 +75,12 @@ DEFAULT_RATE = 1000.0
 #: Shortest rest-to-rest blend (s), used when the recording holds less rest than that.
 MIN_BLEND = 0.02
 #: Floor of the rest tolerance, as a fraction of ``idle_threshold``.
-_REST_TOL_FRACTION = 0.1
+_REST_TOL_FRACTION = 0.02
+#: Width (s) of each of the two moving averages (a triangular kernel twice as wide)
+#: through which the motion's start and end are refined: they remove tremor (8-12 Hz)
+#: and quantisation, cannot overshoot (the kernel is positive) and spread the onset
+#: earlier, never later.
+DETECT_WINDOW = 0.1
 
 
 def _smoothstep(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,15 +190,21 @@ def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "aut
     margin = _check_positive("margin", margin, allow_zero=True)
     source = str(demo.meta.get("source_file") or "demonstration")
     t_all, x_all = demo.t, demo.x
-    # 1. the motion and the part to fit
+    # 1. the motion, and the part of the recording to return and to fit
     if trim:
         motion = find_motion(t_all, x_all, idle_threshold, DEFAULT_PROBE, source)
         t_on, t_off = float(t_all[motion.onset]), float(t_all[motion.offset])
-        i0 = int(np.searchsorted(t_all, t_on - FIT_MARGIN - margin, side="left"))
-        i1 = int(np.searchsorted(t_all, t_off + FIT_MARGIN + margin, side="right"))
+        slow = triangular_smooth(x_all, max(1, round(DETECT_WINDOW / demo.period)))
+        t_m0, t_m1 = _motion_window(t_all, slow, t_on, t_off, idle_threshold)
+        t_a, t_b = max(float(t_all[0]), t_m0 - margin), min(float(t_all[-1]), t_m1 + margin)
+        i0 = int(np.searchsorted(t_all, t_a - FIT_MARGIN, side="left"))
+        i1 = int(np.searchsorted(t_all, t_b + FIT_MARGIN, side="right"))
     else:
         motion = None
+        t_on = t_off = None
         i0, i1 = 0, t_all.shape[0]
+        t_a, t_b = float(t_all[0]), float(t_all[-1])
+        t_m0, t_m1 = t_a + margin, t_b - margin
     t, x = t_all[i0:i1], x_all[i0:i1]
     if t.shape[0] < MIN_SAMPLES:
         raise InputError(f"{source}: only {t.shape[0]} samples to fit (at least {MIN_SAMPLES} needed)")
@@ -192,15 +215,8 @@ def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "aut
     sigma_d = difference_noise_std(t, x)
     sigma = np.maximum(sigma_q, sigma_d)
     spl = smoothing_spline(t, x, spec, noise_std=sigma)
-    # 4. output window and grid
+    # 4. the output grid
     step = 1.0 / rate
-    if motion is not None:
-        grid_fit = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * rate + 1e-9)) + 1) * step
-        t_m0, t_m1 = _motion_window(grid_fit, spl(grid_fit), t_on, t_off, idle_threshold)
-        t_a, t_b = max(float(t[0]), t_m0 - margin), min(float(t[-1]), t_m1 + margin)
-    else:
-        t_a, t_b = float(t[0]), float(t[-1])
-        t_m0, t_m1 = t_a + margin, t_b - margin
     K = int(math.floor((t_b - t_a) * rate + 1e-9)) + 1
     if K < 2:
         raise InputError(f"{source}: the trajectory would be shorter than one period at {rate} Hz")
@@ -228,8 +244,9 @@ def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "aut
                       "used": sigma.tolist()},
         "trim": {"enabled": bool(trim), "idle_threshold": idle_threshold, "margin": margin,
                  "fit_margin": FIT_MARGIN if trim else None,
-                 "onset_t": None if motion is None else t_on,
-                 "offset_t": None if motion is None else t_off,
+                 "onset_t": t_on, "offset_t": t_off,
+                 "motion_start_t": t_m0 if motion is not None else None,
+                 "motion_end_t": t_m1 if motion is not None else None,
                  "fit_samples": [int(i0), int(i1)], "t_start": float(t_a), "t_end": float(tg[-1])},
         "gaps": gaps,
         "rest_to_rest": rest_info,

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["Motion", "find_motion", "check_gaps", "GapError", "NoMotionError",
+__all__ = ["Motion", "find_motion", "check_gaps", "triangular_smooth", "GapError", "NoMotionError",
            "DEFAULT_IDLE_THRESHOLD", "DEFAULT_MAX_GAP", "DEFAULT_PROBE"]
 
 #: Displacement from the rest position that counts as motion (m).
@@ -147,3 +147,32 @@ def check_gaps(t: np.ndarray, max_gap: float = DEFAULT_MAX_GAP, source: str = "d
     missing = int(np.sum(np.rint(dt[gaps] / period) - 1)) if gaps.any() else 0
     return {"period": period, "count": int(np.count_nonzero(gaps)), "missing": missing,
             "largest": float(dt.max()) if dt.size else 0.0, "max_gap": float(max_gap)}
+
+
+def triangular_smooth(x: np.ndarray, width: int) -> np.ndarray:
+    """Two centred moving averages of ``width`` samples (a triangular kernel), per column.
+
+    The kernel is positive, so a monotone stretch stays monotone: no overshoot or
+    ringing, unlike a smoothing spline's equivalent kernel. Ends are padded with the end
+    values.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, k)
+    width : int
+        Samples per moving average (>= 1).
+
+    Returns
+    -------
+    ndarray, shape (N, k)
+    """
+    if int(width) < 1:
+        raise InputError(f"width must be >= 1 sample, got {width!r}")
+    w = int(width)
+    out = np.asarray(x, dtype=float)
+    for _ in range(2):
+        lo, hi = w // 2, w - 1 - w // 2
+        pad = np.pad(out, ((lo + 1, hi), (0, 0)), mode="edge")
+        c = np.cumsum(pad, axis=0)
+        out = (c[w:] - c[:-w]) / w
+    return out
