@@ -43,7 +43,8 @@ def test_law_matches_the_cartesian_model():
         e, s, tau = np.empty(3), np.empty(3), np.empty(3)
         qd = J @ v
         ok, gamma = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd,
-                                  m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau)
+                                  m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 0.0, 3, 0.1, 0.1, qd,
+                                  e, s, tau)
         assert ok and gamma == m_hat / 1000.0
         e_ref = x - x_d
         s_ref = (v - xd_d) + Lam * e_ref
@@ -92,7 +93,8 @@ def _replay(name, cfg, payload, T=2.0, duration=2.5, **opts):
 def test_lyapunov_function_never_increases_in_the_ideal_plant(dt, tol):
     # exact measurements, no friction, the 40 g toy on from the start (gamma_tilde(0) != 0)
     cfg = SimConfig.ideal(dt=dt, substeps=1)
-    out = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), estimator="exact", friction="none")
+    out = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), estimator="exact", friction="none",
+                  dead_zone=0.0)
     V = out["V"]
     assert V[0] > 10.0 and V[-1] < 1e-2 * V[0]
     # V_dot = -s^T (K_d + c_d J^T J) s <= 0; at 1 kHz the zero-order hold adds O(dt^2) terms
@@ -103,7 +105,7 @@ def test_gamma_converges_under_persistent_excitation():
     # a circle in the x-y plane, repeated: the regressor x_ddot_r + g keeps exciting gamma
     cfg = SimConfig.ideal()
     sim = FalconSimulator(cfg, payload=PayloadSchedule(initial=300.0))
-    c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none")
+    c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none", dead_zone=0.0)
     centre = np.array([0.0, 0.0, 0.12])
     w, rad = 2 * np.pi * 0.8, 0.02
 

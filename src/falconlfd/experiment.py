@@ -36,7 +36,7 @@ import numpy as np
 
 from ._io import atomic_path
 from .control import CONTROLLERS, make_controller
-from .control.controllers import DEFAULT_LAMBDA
+from .control.controllers import DEFAULT_DEAD_ZONE, DEFAULT_LAMBDA
 from .dynamics import PAPER_PARAMETERS
 from .errors import InputError
 from .sim import FalconSimulator, PayloadSchedule, SimConfig
@@ -75,10 +75,10 @@ class Scenario:
     gamma0: float = 0.5
     m_bar: float = 2.0 * PAPER_PARAMETERS.m
     law: str = "consistent"
-    dead_zone: float = 0.0
-    friction_eps: float = 0.1
-    friction_correction_eps: float | None = None
-    friction_compensation: str = "reference"
+    dead_zone: float = DEFAULT_DEAD_ZONE
+    friction_eps: float = 0.05
+    friction_correction_eps: float | None = 0.1
+    friction_compensation: str = "blended"
     estimator: str = "foaw"
     sim: SimConfig = field(default_factory=SimConfig)
     seed: int = 0

@@ -48,10 +48,13 @@ __all__ = [
 
 #: Default Lambda (1/s) for every axis; see docs/control.md for the trade-off measured.
 DEFAULT_LAMBDA = 100.0
+#: Default dead zone of the adaptation on |s| (m/s): one encoder tick (0.04 mm) times the
+#: default Lambda, plus the FOAW rate noise, is about the resolution of s.
+DEFAULT_DEAD_ZONE = 0.005
 #: Names accepted by :func:`make_controller`.
 CONTROLLERS = ("adaptive", "computed_torque", "pd", "gravity")
 
-_FRICTION_MODES = {"none": 0, "desired": 1, "estimated": 2, "exact": 3, "reference": 4}
+_FRICTION_MODES = {"none": 0, "desired": 1, "estimated": 2, "exact": 3, "reference": 4, "blended": 5}
 _LAWS = {"consistent": 0, "paper": 1}
 
 
@@ -155,10 +158,16 @@ class TrackingController(_Measured):
     law : {"consistent", "paper"}
         The update law: the one the Lyapunov proof supports (default) or the paper's
         printed eq. (14).
-    friction : {"reference", "desired", "estimated", "exact", "none"}
+    dead_zone : float
+        Continuous dead zone of the adaptation on |s| (m/s); 0 disables it (the form of
+        the stability proof). See :data:`DEFAULT_DEAD_ZONE`.
+    friction : {"blended", "reference", "desired", "estimated", "exact", "none"}
         Friction compensation source (see :mod:`falconlfd.control.laws`).
     friction_eps : float
         Joint rate (rad/s) of the tanh smoothing of the friction compensation.
+    friction_correction_eps : float, optional
+        Smoothing rate (rad/s) of the correction part (``J (x_dot_r - x_dot_d)``) of the
+        "blended" and "reference" modes; default ``friction_eps``.
     estimator : str or VelocityEstimator
         Joint-rate estimator ("foaw", "difference", "exact").
     dt : float
@@ -171,8 +180,8 @@ class TrackingController(_Measured):
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, Lambda=DEFAULT_LAMBDA, K_d=20.0,
                  k: float = 500.0, gamma0: float = 0.5, m_bar: float | None = None, adapt: bool = True,
-                 law: str = "consistent", dead_zone: float = 0.0, friction: str = "reference",
-                 friction_eps: float = 0.1, friction_correction_eps: float | None = None,
+                 law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
+                 friction_eps: float = 0.05, friction_correction_eps: float | None = 0.1,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
                  fk_tol: float = 1e-10) -> None:
         super().__init__(params, estimator, fk_tol, dt)

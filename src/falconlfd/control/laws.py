@@ -26,14 +26,22 @@ and the update law as :math:`-(1/k) s^T (\bar m \ddot x_d + g)` (eq. 14), which 
 ``law = 1`` for comparison.
 
 Friction compensation :math:`c_s \sigma` (the model's :math:`D_x`) must not chatter on
-quantised velocity, so it never takes the sign of the raw velocity estimate. Mode 4
-(``"reference"``, the default) uses the reference joint rate :math:`J \dot x_r =
-J(\dot x_d - \Lambda e)`, smoothed as :math:`\tanh(J\dot x_r / \varepsilon)`: it follows
-the desired motion and, when the grip sticks away from the target, pushes it back
-through the friction band (without it, stiction plus the payload integrator hunts; see
-docs/control.md). Mode 1 (``"desired"``) uses :math:`J \dot x_d` alone, mode 2
-(``"estimated"``) the estimated rate, mode 3 (``"exact"``) the exact sign of the estimated
-rate (for ideal-plant checks), mode 0 none.
+quantised velocity, so it never takes the sign of the raw velocity estimate. Mode 5
+(``"blended"``, the default) is
+
+.. math::
+    \sigma_i = \tanh(w_i / \varepsilon) + (1 - |\tanh(w_i / \varepsilon)|)
+               \tanh((J(\dot x_r - \dot x_d))_i / \varepsilon_c), \quad w = J \dot x_d:
+
+while a joint is meant to move, the sign of its desired rate (noise-free, and right
+whenever tracking is good); where it is meant to rest, a push along the reference
+correction :math:`-J\Lambda e` that breaks the grip free of stiction near the target
+(without it, stiction plus the payload integrator hunts). Mode 4 (``"reference"``) uses
+:math:`\tanh(w/\varepsilon + J(\dot x_r - \dot x_d)/\varepsilon_c)` everywhere: it tracks
+better but, while moving, flips the compensation into a brake that hides a payload error
+from the update law (docs/control.md has the measurements). Mode 1 (``"desired"``) uses
+:math:`w` alone, mode 2 (``"estimated"``) the estimated rate, mode 3 (``"exact"``) the exact
+sign of the estimated rate (for ideal-plant checks), mode 0 none.
 """
 
 from __future__ import annotations
@@ -124,6 +132,10 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
         elif fric_mode == 4:
             w = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
             tau[i] += c_s * math.tanh(w / eps + (jxd - w) / eps_c)
+        elif fric_mode == 5:
+            w = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
+            sd = math.tanh(w / eps)
+            tau[i] += c_s * (sd + (1.0 - abs(sd)) * math.tanh((jxd - w) / eps_c))
     return True, gamma_hat
 
 
