@@ -11,6 +11,9 @@ the demonstrated (fitted) trajectory over the whole replay:
 * ``rms_position_error_m``, ``max_position_error_m``, ``rms_velocity_error_m_s``;
 * ``rms_position_error_measured_m``: the same from the controller's own position estimate
   (what a real Falcon would report, including the encoder quantisation);
+* ``rms_velocity_estimate_error_m_s``: the controller's velocity estimate (FOAW) against
+  the true velocity, beside ``rms_velocity_difference_error_m_s``, plain differencing of
+  the same measured positions;
 * for the adaptive controller, ``mass_settle_time_s``: after each payload change, the time
   from which the mass estimate ``m_hat = gamma_hat m_bar`` stays within 5 % of the true
   effector mass (Table 1's m plus the toy) until the next change or the end (``null`` if
@@ -203,11 +206,16 @@ def _metrics(name: str, log, scenario: Scenario, m_true_base: float) -> dict[str
     x_est = np.asarray(log.x)[k0:]
     err = np.linalg.norm(x - x_d, axis=1)
     verr = np.linalg.norm(v - xd_d, axis=1)
+    # the controller's velocity estimate, and plain differencing of the same measured positions
+    v_est = np.asarray(log.v)[k0:]
+    v_diff = np.diff(x_est, axis=0) / np.diff(t)[:, None]
     out: dict[str, Any] = {
         "rms_position_error_m": float(np.sqrt(np.mean(err ** 2))),
         "max_position_error_m": float(err.max()),
         "rms_velocity_error_m_s": float(np.sqrt(np.mean(verr ** 2))),
         "rms_position_error_measured_m": float(np.sqrt(np.mean(np.linalg.norm(x_est - x_d, axis=1) ** 2))),
+        "rms_velocity_estimate_error_m_s": float(np.sqrt(np.mean(np.sum((v_est - v) ** 2, axis=1)))),
+        "rms_velocity_difference_error_m_s": float(np.sqrt(np.mean(np.sum((v_diff - v[1:]) ** 2, axis=1)))),
         "max_torque_counts": float(np.abs(np.asarray(log.tau)[k0:]).max()),
         "rms_torque_step_counts": float(np.sqrt(np.mean(np.diff(np.asarray(log.tau)[k0:], axis=0) ** 2))),
     }
