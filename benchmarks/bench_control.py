@@ -1,0 +1,78 @@
+"""Reproduction figures: one control step, the simulator step, and the paper experiment."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from _harness import Row, once, per_call, verdict
+from falconlfd.control import make_controller
+from falconlfd.experiment import Scenario, run_experiment
+from falconlfd.sim import FalconSimulator
+
+
+def _stepper(name: str):
+    sim = FalconSimulator()
+    p = np.array([0.005, -0.052, 0.108])
+    r = sim.reset(p)
+    c = make_controller(name)
+    c.reset(r)
+    z = np.zeros(3)
+    moving = [sim.step(c.step(r, p, z, z)) for _ in range(50)]  # settle the estimator
+    readings = moving * 20
+    it = iter(range(10**9))
+
+    def step():
+        k = next(it)
+        return c.step(readings[k % len(readings)], p, z, z)
+
+    return step, sim
+
+
+def run() -> list[Row]:
+    rows: list[Row] = []
+    us = 1e6
+    step, sim = _stepper("adaptive")
+    t_ad = per_call(step, number=5000)
+    step_ct, _ = _stepper("computed_torque")
+    t_ct = per_call(step_ct, number=5000)
+    step_pd, _ = _stepper("pd")
+    t_pd = per_call(step_pd, number=5000)
+    rows.append(Row("control", "adaptive control step (ticks in, torque out, gamma updated)", t_ad * us,
+                    "us/step", f"computed torque {t_ct * us:.1f} us; PD {t_pd * us:.1f} us", "<= 25 us",
+                    verdict(t_ad * us, 25)))
+    tau = np.array([-381.5, 95.7, 285.7])
+    sim.reset(np.array([0.0, 0.0, 0.11]))
+    t_sim = per_call(lambda: sim.step(tau), number=3000)
+    rows.append(Row("control", "simulator step (1 ms, 4 substeps, sticking friction)", t_sim * us, "us/step"))
+
+    res = {}
+
+    def sims():
+        res["r"] = run_experiment(Scenario(), None, figures=False)
+
+    wall = once(sims, repeat=3)
+    r = res["r"]
+    per = r.timings["simulated_time_per_controller"]
+    fit = r.timings["demonstration_and_fit"]
+    rows.append(Row("control", f"paper experiment simulations (3 controllers x {per:.2f} s simulated)",
+                    r.timings["simulations"], "s wall",
+                    f"{per * len(r.runs):.1f} s simulated; demo + fit {fit:.2f} s",
+                    "< 5 s", verdict(r.timings["simulations"], 5.0)))
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "falconlfd.cli", "experiment", "paper", "--out", out]
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+        best = min(times)
+    base = once(lambda: subprocess.run([sys.executable, "-c", "import falconlfd.cli"], check=True), repeat=2)
+    rows.append(Row("control", "whole `falconlfd experiment paper` (figures included)", best, "s wall",
+                    f"python start + CLI import {base:.2f} s; in-process run {wall:.2f} s", "< 10 s",
+                    verdict(best, 10.0)))
+    return rows
