@@ -300,7 +300,7 @@ class Recording:
     samples : int
         Samples handed to the recorder.
     stop_reason : str
-        ``"button"``, ``"duration"``, ``"stop"``, ``"wait_timeout"``.
+        ``"button"``, ``"duration"``, ``"stop"``, ``"wait_timeout"``, ``"limit"``.
     """
 
     demonstration: Any
@@ -703,7 +703,7 @@ def _make_record_controller(controller):
 
 def run_record(plant: Plant, recorder, *, controller=None, duration: float | None = None,
                start_button: int | None = 0x1, stop_button: int | None = 0x1, start=None, stop=None,
-               wait_timeout: float | None = None, safety=None,
+               wait_timeout: float | None = None, limit: float = 600.0, safety=None,
                on_cycle: Callable[[RunLog, int], None] | None = None,
                realtime_priority: int | None = 10, spin: float = SPIN) -> Recording:
     """Let a helper move the grip and record every sample.
@@ -727,22 +727,28 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
         Keyboard (or any other) start and stop triggers, checked every cycle.
     wait_timeout : float, optional
         Give up waiting for the start trigger after this many seconds.
+    limit : float
+        Hard cap on the recording (s) when no other stop comes (bounds memory and a
+        forgotten session); ``stop_reason`` is then ``"limit"``.
     """
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputError(f"duration must be a positive number of seconds or None, got {duration!r}")
     if wait_timeout is not None and not (math.isfinite(wait_timeout) and wait_timeout > 0):
         raise InputError(f"wait_timeout must be a positive number of seconds or None, got {wait_timeout!r}")
+    if not (math.isfinite(limit) and limit > 0):
+        raise InputError(f"limit must be a positive number of seconds, got {limit!r}")
     ctrl = _make_record_controller(controller)
     plant = _wrap_safety(plant, safety)
     dt = float(plant.dt)
-    est = (duration if duration else 60.0) + (wait_timeout if wait_timeout else 10.0)
+    est = min(duration if duration else 60.0, limit) + (wait_timeout if wait_timeout else 10.0)
     log = RunLog(int(est / dt) + 16, dt, plant.realtime, meta={
         "mode": "record", "plant": plant.name,
         "controller": getattr(ctrl, "name", "zero torque") if ctrl is not None else "zero torque"})
     run = _Run(plant, log)
     start_now = _as_stop(start) if start is not None else (lambda: start_button is None)
     should_stop = _as_stop(stop)
-    n_rec_max = int(round(duration / dt)) if duration else None
+    n_rec_max = int(round(min(duration, limit) / dt)) if duration else int(round(limit / dt))
+    cap_reason = "duration" if duration and duration <= limit else "limit"
     n_wait_max = int(round(wait_timeout / dt)) if wait_timeout else None
     fk = _Fk()
     zero = np.zeros(3)
@@ -791,8 +797,8 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                         break
                     recorder.append(r.t - t_rec0, r.ticks, r.buttons)
                     samples += 1
-                    if n_rec_max is not None and k - k_rec0 + 1 >= n_rec_max:
-                        run.stop_reason = "duration"
+                    if k - k_rec0 + 1 >= n_rec_max:
+                        run.stop_reason = cap_reason
                 elif should_stop():
                     run.stop_reason = "stop"
                     break
@@ -817,7 +823,7 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                 log.n = k + 1
                 if on_cycle is not None:
                     on_cycle(log, k)
-                if run.stop_reason == "duration":
+                if run.stop_reason in ("duration", "limit"):
                     break
                 k += 1
         except BaseException as exc:

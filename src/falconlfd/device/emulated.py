@@ -26,7 +26,8 @@ Faults can be injected at any time (:meth:`EmulatedFalconLink.inject`, or schedu
 simulated time with :meth:`EmulatedFalconLink.schedule`): dropped replies, corrupted
 replies (bad frame, bad nibble, truncated, junk), a stalled link, an unplug, a loader that
 fails its handshake, a corrupted upload echo. Every command received is kept in
-:attr:`EmulatedFalconLink.commands`, so tests can check what went over the wire.
+:attr:`EmulatedFalconLink.commands` (and what the host tried to write after an unplug in
+:attr:`EmulatedFalconLink.lost_writes`), so tests can check what went over the wire.
 
 For recording, a scripted hand moves the grip (:func:`scripted_session`: by default the
 scripted demonstrator's reach, pressing the start and stop buttons around it;
@@ -39,7 +40,7 @@ import bisect
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -57,6 +58,7 @@ from .protocol import (
     PacketReader,
     _unpack3,
     encode_status,
+    is_packet,
 )
 
 __all__ = [
@@ -80,8 +82,7 @@ def _near(baud: int, nominal: int, tol: float = 0.05) -> bool:
     return abs(baud - nominal) <= tol * nominal
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
     """One command packet as the emulated device received it.
 
     Attributes
@@ -164,6 +165,7 @@ class EmulatedFalconLink:
         self.expected_image = expected_image
         self.hold_until_homed = bool(hold_until_homed)
         self.commands: deque[Command] = deque(maxlen=int(history))
+        self.lost_writes: deque[bytes] = deque(maxlen=64)
         self._rng = np.random.default_rng(seed)
         # line state (what the FTDI chip was told)
         self.baud = 9600
@@ -182,6 +184,7 @@ class EmulatedFalconLink:
         self._sched_n = 0
         # device state
         self._out = bytearray()
+        self._tau = np.zeros(3)
         self._cmd = PacketReader(max_info=0x0F)
         self._loader_in = bytearray()
         self.image = bytearray()
@@ -291,6 +294,8 @@ class EmulatedFalconLink:
 
     # ---- the transport -------------------------------------------------------------------
     def write(self, data: bytes) -> int:
+        if self.unplugged:  # what the host tried to send into the void (tests look at it)
+            self.lost_writes.append(bytes(data))
         self._check_plugged("write")
         data = bytes(data)
         if self.mode == "firmware":
@@ -403,6 +408,9 @@ class EmulatedFalconLink:
         if not _near(self.baud, NORMAL_BAUD):
             return  # at the wrong rate the UART sees garbage
         reader = self._cmd
+        if not len(reader) and is_packet(data, 0x0F):  # the usual case: one whole packet
+            self._command(data)
+            return
         reader.feed(data)
         p = reader.pop()
         while p is not None:
@@ -412,11 +420,14 @@ class EmulatedFalconLink:
     def _command(self, p: bytes) -> None:
         f0, f1, f2, info = _unpack3(p)
         self._n_cmd += 1
-        self.commands.append(Command(self._n_cmd, (f0, f1, f2), info, self.t))
-        sign = FIRMWARE_SIGN
-        r = self.sim.step(np.array((f0 * sign, f1 * sign, f2 * sign), dtype=float))
-        self._reading = r
-        self._run_schedule()
+        self.commands.append(Command(self._n_cmd, (f0, f1, f2), info, self._reading.t))
+        tau = self._tau
+        tau[0] = f0 * FIRMWARE_SIGN  # back to model counts: the inverse of model_to_firmware
+        tau[1] = f1 * FIRMWARE_SIGN
+        tau[2] = f2 * FIRMWARE_SIGN
+        r = self._reading = self.sim.step(tau)
+        if self._schedule:
+            self._run_schedule()
         if info & HOMING_MODE and self._homed_axes < 3:
             self._homing_elapsed += self.dt
             axes = min(3, int(3 * self._homing_elapsed / max(self.homing_time, 1e-9) + 1e-9))
@@ -430,12 +441,13 @@ class EmulatedFalconLink:
         if self._drop:
             self._drop -= 1
             return
-        ticks = r.ticks
+        k = r.ticks
         o = self._offset
-        enc = tuple(max(-32768, min(32767, int(ticks[i]) - o[i])) for i in range(3))
-        buttons = int(self._buttons(self.t)) & 0x0F if self._buttons is not None else 0
-        homed = (1 << self._homed_axes) - 1
-        out = encode_status(enc, buttons | homed << 4)
+        e0, e1, e2 = int(k[0]) - o[0], int(k[1]) - o[1], int(k[2]) - o[2]
+        if not (-32768 <= e0 <= 32767 and -32768 <= e1 <= 32767 and -32768 <= e2 <= 32767):
+            e0, e1, e2 = (max(-32768, min(32767, v)) for v in (e0, e1, e2))  # the counter saturates
+        buttons = int(self._buttons(r.t)) & 0x0F if self._buttons is not None else 0
+        out = encode_status((e0, e1, e2), buttons | ((1 << self._homed_axes) - 1) << 4)
         if self._corrupt:
             out = self._corrupted(out, self._corrupt.pop(0))
         self._out += out

@@ -53,6 +53,7 @@ from .protocol import (
     PacketReader,
     _unpack3,
     encode_command,
+    is_packet,
 )
 from .transport import Transport
 
@@ -270,6 +271,11 @@ class FalconDevice:
 
     def _read_packet(self, timeout: float) -> bytes | None:
         reader = self._reader
+        if not len(reader):  # the usual case: one whole packet in one read
+            chunk = self.link.read(PACKET_SIZE, timeout)
+            if len(chunk) == PACKET_SIZE and is_packet(chunk):
+                return chunk
+            reader.feed(chunk)
         deadline = time.perf_counter() + timeout
         p = reader.pop()
         while p is None:
@@ -306,8 +312,9 @@ class FalconDevice:
                     newer = self._read_packet(0.0)
         except DeviceDisconnectedError as exc:
             raise DeviceDisconnectedError(
-                f"{exc}; zero torque could not be sent: if the motors still push, switch off the "
-                "Falcon's power supply") from exc
+                f"{self.name} is disconnected (unplugged, powered off or reset): {exc}; zero torque "
+                "could not be sent: if the motors still push, switch off the Falcon's power supply"
+            ) from exc
         self.last_command = forces
         self.stats.replies += 1
         e0, e1, e2, info = _unpack3(p)

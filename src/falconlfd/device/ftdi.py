@@ -163,8 +163,10 @@ class PyFtdiTransport:
         if serial is not None:
             chosen = [d for d in infos if d[1] == serial]
             if not chosen:
-                seen = ", ".join(repr(d[1]) for d in infos)
-                raise DeviceNotFoundError(f"no Falcon with serial {serial!r}; found: {seen}")
+                seen = ", ".join(repr(d[1]) for d in infos if d[1] is not None) or "none readable"
+                locked = [d[3] for d in infos if d[3] is not None]
+                extra = f"; {len(locked)} more could not be read: {locked[0]}" if locked else ""
+                raise DeviceNotFoundError(f"no Falcon with serial {serial!r}; found: {seen}{extra}")
         elif len(infos) > 1:
             seen = ", ".join(repr(d[1]) for d in infos)
             raise DeviceNotFoundError(f"{len(infos)} Falcons are attached ({seen}); choose one by serial")

@@ -1,0 +1,246 @@
+"""The USB driver's own code against the byte-level emulated Falcon: conformance, firmware
+upload and its failures, homing, and every link fault ending in a clear error."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from falconlfd.device import (
+    DeviceDisconnectedError,
+    FalconDevice,
+    FirmwareImageError,
+    FirmwareUploadError,
+    HandshakeError,
+    HomingError,
+    LinkStalledError,
+    emulated_falcon,
+)
+from falconlfd.device import protocol as P
+from falconlfd.device.emulated import EmulatedFalconLink
+from falconlfd.device.firmware import dummy_firmware, load_firmware
+from falconlfd.plant import check_plant
+from falconlfd.sim import FalconSimulator
+
+
+@pytest.fixture
+def no_firmware_config(tmp_path, monkeypatch):
+    """No firmware configured anywhere (environment and config directory cleared)."""
+    monkeypatch.delenv("FALCONLFD_FIRMWARE", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    return tmp_path
+
+
+def test_conformance_simulator():
+    check_plant(FalconSimulator(seed=0))
+
+
+def test_conformance_emulated_virtual_time():
+    check_plant(emulated_falcon(seed=0))
+
+
+def test_conformance_emulated_real_time():
+    dev = emulated_falcon(realtime=True, homed=True, seed=0)
+    assert dev.realtime
+    check_plant(dev)
+
+
+def test_upload_follows_the_sequence_and_boots():
+    dev = emulated_falcon(seed=0)
+    link = dev.link
+    assert link.mode == "loader"
+    r = dev.reset()
+    assert link.mode == "firmware"
+    assert link.uploads == 1 and link.handshakes >= 1
+    assert bytes(link.image) == dummy_firmware()
+    # normal mode as libnifalcon sets it
+    assert link.latency_ms == P.NORMAL_LATENCY_MS and link.baud == P.NORMAL_BAUD
+    assert r.homed and r.t == 0.0
+    # a second reset reuses the running firmware
+    dev.reset()
+    assert link.uploads == 1
+    dev.close()
+    assert link.closed
+
+
+def test_running_firmware_is_not_uploaded_again():
+    link = EmulatedFalconLink(FalconSimulator(seed=0), firmware_loaded=True, homed=True)
+    dev = FalconDevice(link, firmware=None, realtime=False)  # no image needed
+    dev.reset()
+    assert link.uploads == 0
+    dev.close()
+
+
+def test_missing_image_is_a_clear_error(no_firmware_config):
+    link = EmulatedFalconLink(FalconSimulator(seed=0))
+    dev = FalconDevice(link, firmware=None, realtime=False)
+    with pytest.raises(FirmwareImageError, match=r"FALCONLFD_FIRMWARE.*firmware\.bin|--firmware"):
+        dev.reset()
+    # nothing was ever commanded in normal mode
+    assert not link.commands
+
+
+def test_image_lookup_order(no_firmware_config, monkeypatch):
+    tmp = no_firmware_config
+    with pytest.raises(FirmwareImageError, match="no firmware image configured"):
+        load_firmware()
+    cfg = tmp / "config" / "falconlfd" / "firmware.bin"
+    cfg.parent.mkdir(parents=True)
+    cfg.write_bytes(dummy_firmware(seed=1))
+    assert load_firmware() == dummy_firmware(seed=1)
+    env = tmp / "env.bin"
+    env.write_bytes(dummy_firmware(seed=2))
+    monkeypatch.setenv("FALCONLFD_FIRMWARE", str(env))
+    assert load_firmware() == dummy_firmware(seed=2)
+    explicit = tmp / "x.bin"
+    explicit.write_bytes(dummy_firmware(seed=3))
+    assert load_firmware(explicit) == dummy_firmware(seed=3)
+    monkeypatch.setenv("FALCONLFD_FIRMWARE", str(tmp / "nope.bin"))
+    with pytest.raises(FirmwareImageError, match="names no file"):
+        load_firmware()
+
+
+def test_wrong_images_are_refused(tmp_path):
+    small = tmp_path / "small.bin"
+    small.write_bytes(b"\x00" * 100)
+    with pytest.raises(FirmwareImageError, match="100 bytes"):
+        load_firmware(small)
+    page = tmp_path / "page.bin"
+    page.write_bytes(b"<!DOCTYPE html><html>" + b" " * 5000)
+    with pytest.raises(FirmwareImageError, match="HTML"):
+        load_firmware(page)
+    with pytest.raises(FirmwareImageError, match="does not exist"):
+        load_firmware(tmp_path / "missing.bin")
+
+
+def test_image_that_does_not_boot():
+    # the loader takes the upload, but the image is not the firmware: the device stays silent
+    dev = emulated_falcon(seed=0, firmware=dummy_firmware(seed=9),
+                          link_options={"expected_image": dummy_firmware(seed=0)})
+    with pytest.raises(HandshakeError, match="does not answer in normal mode"):
+        dev.reset()
+    assert dev.link.mode == "crashed"
+    assert not dev.link.commands
+
+
+def test_failed_handshake():
+    dev = emulated_falcon(seed=0, link_options={"handshake": False})
+    with pytest.raises(HandshakeError, match="did not answer its handshake"):
+        dev.reset()
+    assert not dev.link.commands
+
+
+def test_corrupted_echo_is_retried_then_fails():
+    dev = emulated_falcon(seed=0)
+    dev.link.inject("corrupt_echo", n=1)
+    dev.reset()  # one bad echo: the second attempt succeeds
+    assert dev.link.mode == "firmware"
+    dev = emulated_falcon(seed=0)
+    dev.link.inject("corrupt_echo", n=10)
+    with pytest.raises(FirmwareUploadError, match="echo mismatch"):
+        dev.reset()
+
+
+def test_guided_homing_with_leds():
+    messages = []
+    dev = emulated_falcon(seed=0, notify=messages.append)
+    r = dev.reset()
+    assert r.homed
+    assert any("pull the grip fully out" in m for m in messages)
+    infos = [c.info for c in dev.link.commands]
+    homing = [i for i in infos if i & P.HOMING_MODE]
+    assert homing, "homing mode was never requested"
+    leds = [i & P.LED_MASK for i in homing]
+    assert leds[0] == P.LED_RED and P.LED_BLUE in leds  # red: none homed; blue: some
+    assert infos[-1] & P.LED_MASK == P.LED_GREEN and not infos[-1] & P.HOMING_MODE
+
+
+def test_homing_required_or_skipped_or_timed_out():
+    dev = emulated_falcon(seed=0, homing="require")
+    with pytest.raises(HomingError, match="not homed"):
+        dev.reset()
+    dev = emulated_falcon(seed=0, homing="skip")
+    assert not dev.reset().homed
+    dev = emulated_falcon(seed=0, homing_timeout=0.1, link_options={"homing_time": 5.0})
+    with pytest.raises(HomingError, match="did not finish"):
+        dev.reset()
+
+
+def test_unhomed_counts_are_relative_until_homed():
+    dev = emulated_falcon(seed=0, homing="skip")
+    r = dev.reset()
+    assert r.ticks == (0, 0, 0)  # counters start where the grip is at power-up
+    dev.home()
+    assert dev.step(np.zeros(3)).ticks != (0, 0, 0)
+
+
+def _ready(**kw):
+    dev = emulated_falcon(seed=0, homed=True, reply_timeout=0.002, **kw)
+    dev.reset()
+    return dev
+
+
+@pytest.mark.parametrize("mode", ["frame", "nibble", "truncate", "junk"])
+def test_corrupted_reply_is_dropped_and_recovered(mode):
+    dev = _ready()
+    dev.step(np.zeros(3))
+    dev.link.inject("corrupt", n=1, mode=mode)
+    r = dev.step(np.array([10.0, 0, 0]))
+    assert dev.stats.malformed >= 1
+    assert dev.stats.missed == 1  # the corrupted reply cost one re-send
+    assert r.homed
+    r2 = dev.step(np.zeros(3))
+    assert r2.t > r.t
+
+
+def test_dropped_reply_is_resent():
+    dev = _ready()
+    dev.link.inject("drop", n=2)
+    dev.step(np.array([5.0, 5.0, 5.0]))
+    assert dev.stats.missed == 2
+    # the re-sent commands reached the device (a command is never silently skipped)
+    assert [c.forces for c in list(dev.link.commands)[-3:]] == [(-5, -5, -5)] * 3
+
+
+def test_stalled_link_raises_and_writes_zero():
+    dev = _ready()
+    dev.step(np.array([300.0, 300.0, 300.0]))
+    dev.link.inject("stall")
+    with pytest.raises(LinkStalledError, match=r"no valid reply for 3 packets.*zero torque was sent"):
+        dev.step(np.array([300.0, 300.0, 300.0]))
+    assert dev.link.commands[-1].zero
+
+
+def test_unplug_raises_and_tries_zero():
+    dev = _ready()
+    dev.step(np.array([300.0, 0.0, 0.0]))
+    dev.link.inject("unplug")
+    with pytest.raises(DeviceDisconnectedError, match=r"unplugged.*switch off the Falcon's power supply"):
+        dev.step(np.array([300.0, 0.0, 0.0]))
+    dev.close()  # never raises on a vanished device
+    zeros = [P.decode_command(w)[:3] for w in dev.link.lost_writes if P.is_packet(w, 0x0F)]
+    assert zeros[-1] == (0, 0, 0)
+
+
+def test_schedule_fault_in_simulated_time():
+    dev = _ready()
+    t_fault = dev.link.t + 0.05
+    dev.link.schedule(t_fault, "stall")
+    with pytest.raises(LinkStalledError):
+        for _ in range(200):
+            dev.step(np.zeros(3))
+    assert abs(dev.link.commands[-1].t - t_fault) < 0.01
+
+
+def test_power_cycle_mid_session_is_a_clear_error():
+    dev = _ready()
+    dev.link.inject("power_cycle")  # firmware gone: the device stays silent
+    with pytest.raises(LinkStalledError):
+        dev.step(np.zeros(3))
+
+
+def test_torque_reaches_the_physics_with_the_model_sign():
+    # the emulated link converts the firmware command back with the same constants
+    dev = _ready()
+    dev.step(np.array([123.0, -45.0, 6.0]))
+    assert np.allclose(dev.link.truth()["tau"], [123.0, -45.0, 6.0])

@@ -1,0 +1,270 @@
+"""The loop: replay (approach, trajectory time axis, log, exits), record (buttons, keyboard,
+duration, interruption), the run log file, and a short real-time run."""
+
+from __future__ import annotations
+
+import gc
+import threading
+
+import h5py
+import numpy as np
+import pytest
+
+from falconlfd import kinematics as kin
+from falconlfd.control import make_controller
+from falconlfd.device import emulated_falcon, scripted_session
+from falconlfd.errors import InputError
+from falconlfd.loop import (
+    PHASE_APPROACH,
+    PHASE_RECORDING,
+    PHASE_SETTLE,
+    PHASE_TRAJECTORY,
+    NotHomedError,
+    RunLog,
+    minimum_jerk,
+    run_record,
+    run_replay,
+)
+from falconlfd.sim import FalconSimulator
+from falconlfd.trajectory import Trajectory
+
+HOME = np.array([0.0, 0.0, 0.11])
+A = np.array([0.005, -0.03, 0.11])
+B = np.array([0.0, 0.02, 0.13])
+
+
+def line(p0, p1, T=0.6, dt=0.001, t0=0.0) -> Trajectory:
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    t = np.arange(0.0, T + dt / 2, dt)
+    s = t / T
+    a = s**3 * (10 - 15 * s + 6 * s * s)
+    b = 30 * s**2 * (1 - s) ** 2 / T
+    c = 60 * s * (1 - s) * (1 - 2 * s) / T**2
+    d = p1 - p0
+    x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
+    q = kin.inverse_kinematics(x)
+    return Trajectory(t=t + t0, x=x, xd=xd, xdd=xdd, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q))
+
+
+class ListRecorder:
+    """Stands in for storage.DemonstrationRecorder: keeps every sample, counts closes."""
+
+    def __init__(self):
+        self.samples = []
+        self.closed = 0
+
+    def append(self, t, ticks, buttons):
+        self.samples.append((t, tuple(ticks), buttons))
+
+    def close(self):
+        self.closed += 1
+        return ("demo", len(self.samples))
+
+
+def test_minimum_jerk():
+    out = (np.empty(3), np.empty(3), np.empty(3))
+    minimum_jerk(A, B, 2.0, 0.0, out)
+    assert np.allclose(out[0], A) and np.allclose(out[1], 0)
+    minimum_jerk(A, B, 2.0, 1.0, out)
+    assert np.allclose(out[0], (A + B) / 2)
+    assert np.allclose(out[1], 1.875 * (B - A) / 2.0)  # peak speed of minimum jerk
+    assert np.allclose(out[2], 0, atol=1e-12)
+    minimum_jerk(A, B, 2.0, 3.0, out)
+    assert np.allclose(out[0], B) and np.allclose(out[2], 0)
+
+
+def test_replay_log_and_time_axis():
+    traj = line(A, B, T=0.8, t0=0.25)
+    sim = FalconSimulator(seed=0)
+    seen = []
+    log = run_replay(sim, make_controller("adaptive"), traj, approach=0.5, settle=0.2,
+                     on_cycle=lambda lg, k: seen.append(k))
+    n_app, n_traj, n_set = 500, traj.t.size, 200
+    assert log.n == n_app + n_traj + n_set == len(seen) and seen == list(range(log.n))
+    assert log.start_index == n_app
+    for name in ("x", "v", "e", "s", "tau", "x_d", "xd_d", "xdd_d", "ticks", "truth_x"):
+        assert getattr(log, name).shape == (log.n, 3), name
+    for name in ("t", "gamma_hat", "m_hat", "wall", "period", "overrun", "truth_payload"):
+        assert getattr(log, name).shape == (log.n,), name
+    assert (log.phase[:n_app] == PHASE_APPROACH).all()
+    assert (log.phase[n_app:n_app + n_traj] == PHASE_TRAJECTORY).all()
+    assert (log.phase[-n_set:] == PHASE_SETTLE).all()
+    # the trajectory rows carry the trajectory's own time
+    assert np.allclose(log.t[n_app:n_app + n_traj], traj.t)
+    assert np.allclose(log.x_d[n_app:n_app + n_traj], traj.x)
+    assert np.all(np.diff(log.t) > 0) and log.t[0] == pytest.approx(traj.t[0] - 0.5)
+    # the approach runs from where the grip was to the trajectory's start, smoothly
+    assert np.allclose(log.x_d[0], HOME, atol=1e-4)
+    step = np.linalg.norm(np.diff(log.x_d[: n_app + 1], axis=0), axis=1)
+    assert step.max() <= 1.01 * 1.875 * np.linalg.norm(traj.start - HOME) / 0.5 * 0.001  # minimum jerk
+    assert np.allclose(log.x_d[n_app - 1], traj.start, atol=1e-6)
+    # it tracks: measured against the trajectory at the same t
+    err = np.linalg.norm(log.truth_x[n_app:n_app + n_traj] - traj.x, axis=1)
+    assert err.max() < 3e-3
+    assert np.all(np.isfinite(log.gamma_hat))
+    assert log.meta["stop_reason"] == "completed"
+    st = log.period_stats()
+    assert st["missed"] == 0 and st["cycles"] == log.n and np.isfinite(st["period_p99"])
+
+
+def test_replay_without_approach_starts_on_the_trajectory():
+    traj = line(HOME, B, T=0.3)
+    log = run_replay(FalconSimulator(seed=0), make_controller("pd"), traj)
+    assert log.start_index == 0 and log.n == traj.t.size
+    assert np.allclose(log.t, traj.t)
+
+
+def test_replay_over_emulated_usb_ends_at_zero_torque():
+    dev = emulated_falcon(seed=0, homed=True)
+    log = run_replay(dev, make_controller("computed_torque"), line(A, B, T=0.4), approach=0.3)
+    assert dev.link.commands[-1].zero
+    assert not dev.link.commands[-2].zero
+    assert log.has_truth and np.isfinite(log.truth_x).all()
+
+
+def test_stop_event():
+    stop = threading.Event()
+
+    def cb(log, k):
+        if k == 99:
+            stop.set()
+
+    log = run_replay(FalconSimulator(seed=0), make_controller("pd"), line(HOME, B), on_cycle=cb, stop=stop)
+    assert log.n == 100 and log.meta["stop_reason"] == "stop"
+    with pytest.raises(InputError, match="stop"):
+        run_replay(FalconSimulator(seed=0), make_controller("pd"), line(HOME, B), stop=3)
+
+
+def test_controller_error_propagates_after_zero_torque():
+    dev = emulated_falcon(seed=0, homed=True)
+    ctrl = make_controller("adaptive")
+    real_step = ctrl.step
+    calls = [0]
+
+    def step(*args):
+        calls[0] += 1
+        if calls[0] == 20:
+            raise RuntimeError("boom")
+        return real_step(*args)
+
+    ctrl.step = step
+    with pytest.raises(RuntimeError, match="boom") as exc:
+        run_replay(dev, ctrl, line(HOME, B))
+    assert dev.link.commands[-1].zero
+    assert exc.value.run_log.n == 19
+    assert exc.value.run_log.meta["stop_reason"] == "error: RuntimeError"
+
+
+def test_unhomed_plant_is_refused():
+    dev = emulated_falcon(seed=0, homing="skip")
+    with pytest.raises(NotHomedError, match="not homed"):
+        run_replay(dev, make_controller("pd"), line(HOME, B))
+
+
+def test_input_checks():
+    with pytest.raises(InputError, match="approach"):
+        run_replay(FalconSimulator(), make_controller("pd"), line(HOME, B), approach=-1.0)
+    with pytest.raises(InputError, match="settle"):
+        run_replay(FalconSimulator(), make_controller("pd"), line(HOME, B), settle=float("nan"))
+    with pytest.raises(InputError, match="duration"):
+        run_record(FalconSimulator(), ListRecorder(), duration=0.0)
+
+
+def test_log_file_round_trip(tmp_path):
+    log = run_replay(FalconSimulator(seed=1), make_controller("adaptive"), line(A, B, T=0.3), approach=0.2)
+    path = tmp_path / "run.h5"
+    log.save(path)
+    back = RunLog.load(path)
+    assert back.n == log.n and back.start_index == log.start_index and back.dt == log.dt
+    for name in log.columns:
+        np.testing.assert_array_equal(getattr(back, name), getattr(log, name), err_msg=name)
+    assert back.meta["controller"] == "adaptive"
+    with h5py.File(path) as f:
+        assert f["x"].attrs["unit"] == "m" and f["tau"].attrs["unit"] == "count"
+        assert f["wall"].attrs["unit"] == "s"
+    bad = tmp_path / "other.h5"
+    with h5py.File(bad, "w") as f:
+        f["t"] = np.zeros(3)
+    with pytest.raises(InputError, match="not a falconlfd run log"):
+        RunLog.load(bad)
+
+
+def test_short_real_time_run():
+    dev = emulated_falcon(seed=0, homed=True, realtime=True)
+    was = gc.isenabled()
+    log = run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.15))
+    assert gc.isenabled() == was
+    assert log.realtime and log.meta["gc_disabled"]
+    assert np.all(np.diff(log.wall) > 0)
+    st = log.period_stats()
+    for key in ("period_p50", "period_p99", "period_max", "error_p99", "error_max", "missed"):
+        assert np.isfinite(st[key]), key
+    assert dev.link.commands[-1].zero
+
+
+# ---- record ------------------------------------------------------------------------------
+def session_device(**kw):
+    # homing takes 0.3 s of simulated time: the helper presses the start button after it
+    hand, buttons, t_stop = scripted_session(duration=0.6, press_at=0.5, lead=0.2, tail=0.2, seed=0)
+    dev = emulated_falcon(seed=0, hand=hand, buttons=buttons, link_options={"p0": hand(0.0)}, **kw)
+    return dev, hand, t_stop
+
+
+def test_record_by_button_follows_the_hand():
+    dev, hand, t_stop = session_device()
+    rec = ListRecorder()
+    out = run_record(dev, rec)
+    assert out.stop_reason == "button" and rec.closed == 1
+    assert out.samples == len(rec.samples) == int(np.count_nonzero(out.log.phase == PHASE_RECORDING))
+    t = np.array([s[0] for s in rec.samples])
+    assert t[0] == 0.0 and np.allclose(np.diff(t), 0.001)
+    # from the start press (0.5 s) to the stop press (t_stop), in simulated time
+    assert abs(out.samples * 0.001 - (t_stop - 0.5)) < 0.02
+    ticks = np.array([s[1] for s in rec.samples])
+    p_end = kin.forward_kinematics(kin.ticks_to_angles(ticks[-1]))
+    assert np.linalg.norm(p_end - hand(t_stop)) < 5e-4
+    assert dev.link.commands[-1].zero
+
+
+def test_record_with_gravity_compensation_for_a_duration():
+    dev, _, _ = session_device()
+    rec = ListRecorder()
+    out = run_record(dev, rec, controller="gravity", duration=0.3, start_button=None, stop_button=None)
+    assert out.stop_reason == "duration" and out.samples == 300 == len(rec.samples)
+    assert np.all(np.isfinite(out.log.tau[: out.log.n]))
+    assert out.log.meta["controller"] == "gravity"
+
+
+def test_record_keyboard_start_and_stop():
+    dev, _, _ = session_device()
+    start, stop = threading.Event(), threading.Event()
+    start.set()
+
+    def cb(log, k):
+        if k == 150:
+            stop.set()
+
+    out = run_record(dev, ListRecorder(), start=start, stop=stop, on_cycle=cb)
+    assert out.stop_reason == "stop" and out.samples == 151  # rows 0..150
+
+
+def test_interrupted_recording_keeps_its_samples():
+    dev, _, _ = session_device()
+    rec = ListRecorder()
+
+    def cb(log, k):
+        if len(rec.samples) == 100:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_record(dev, rec, on_cycle=cb)
+    assert rec.closed == 1 and len(rec.samples) == 100
+    assert dev.link.commands[-1].zero
+
+
+def test_record_wait_timeout_and_limit():
+    dev = emulated_falcon(seed=0, homed=True)
+    out = run_record(dev, ListRecorder(), wait_timeout=0.1)
+    assert out.stop_reason == "wait_timeout" and out.samples == 0
+    out = run_record(dev, ListRecorder(), start_button=None, limit=0.2)
+    assert out.stop_reason == "limit" and out.samples == 200

@@ -1,0 +1,237 @@
+"""The safety layer: each trigger driven through the emulated Falcon, and the very next
+command on the wire is zero torque."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from falconlfd import kinematics as kin
+from falconlfd.control import make_controller
+from falconlfd.device import DeviceDisconnectedError, LinkStalledError, emulated_falcon
+from falconlfd.errors import InputError
+from falconlfd.loop import run_replay
+from falconlfd.plant import PlantError, check_plant
+from falconlfd.safety import SafePlant, SafetyLimits, SafetyStop
+from falconlfd.trajectory import Trajectory
+from falconlfd.units import FIRMWARE_SIGN
+
+HOME = np.array([0.0, 0.0, 0.11])
+
+
+def line(p0, p1, T=0.6, dt=0.001) -> Trajectory:
+    """A minimum-jerk trajectory from p0 to p1 (no fitting involved)."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    t = np.arange(0.0, T + dt / 2, dt)
+    s = t / T
+    a = s**3 * (10 - 15 * s + 6 * s * s)
+    b = 30 * s**2 * (1 - s) ** 2 / T
+    c = 60 * s * (1 - s) * (1 - 2 * s) / T**2
+    d = p1 - p0
+    x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
+    q = kin.inverse_kinematics(x)
+    return Trajectory(t=t, x=x, xd=xd, xdd=xdd, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q))
+
+
+class Constant:
+    """A 'controller' that commands a constant torque (to push the grip somewhere)."""
+
+    name = "constant"
+
+    def __init__(self, tau, fail_at=None):
+        from falconlfd.control import ControllerState
+
+        self.tau = np.asarray(tau, float)
+        self.state = ControllerState()
+        self.fail_at = fail_at
+        self.n = 0
+
+    def reset(self, reading):
+        self.n = 0
+
+    def step(self, reading, x_d, xd_d, xdd_d):
+        self.n += 1
+        if self.fail_at is not None and self.n >= self.fail_at:
+            raise ZeroDivisionError("controller bug")
+        self.state.tau = self.tau.copy()
+        return self.tau
+
+
+def assert_zero_after_stop(link, max_tail=2):
+    """After the last non-zero command there are only zero commands, at least one."""
+    cmds = list(link.commands)
+    nz = [i for i, c in enumerate(cmds) if not c.zero]
+    assert nz, "no torque was ever commanded"
+    tail = cmds[nz[-1] + 1:]
+    assert 1 <= len(tail) <= max_tail, f"{len(tail)} commands after the last torque"
+    assert all(c.zero for c in tail)
+
+
+def device(**kw):
+    kw.setdefault("homed", True)
+    return emulated_falcon(seed=0, reply_timeout=0.002, **kw)
+
+
+def test_conformance_wrapped():
+    check_plant(SafePlant(device(), SafetyLimits()))
+
+
+def test_limits_are_checked():
+    with pytest.raises(InputError, match="torque"):
+        SafetyLimits(torque=5000)
+    with pytest.raises(InputError, match="speed"):
+        SafetyLimits(speed=-1)
+    with pytest.raises(InputError, match="heartbeat"):
+        SafetyLimits(watchdog=None, heartbeat=True)
+    assert SafetyLimits().but(speed=None).speed is None
+
+
+def test_torque_clamp_and_non_finite():
+    dev = device()
+    safe = SafePlant(dev, SafetyLimits(torque=1000.0))
+    safe.reset()
+    safe.step(np.array([1e5, -1e5, 10.0]))
+    assert dev.link.commands[-1].forces == (FIRMWARE_SIGN * 1000, -FIRMWARE_SIGN * 1000, FIRMWARE_SIGN * 10)
+    with pytest.raises(SafetyStop, match=r"\(torque\).*non-finite") as exc:
+        safe.step(np.array([np.nan, 0.0, 0.0]))
+    assert exc.value.trigger == "torque"
+    assert_zero_after_stop(dev.link, max_tail=1)
+
+
+def test_workspace_wall():
+    dev = device()
+    # a wide margin puts the wall close to the start; a steady push reaches it
+    limits = SafetyLimits(workspace_margin=0.035, speed=None)
+    traj = line(HOME, HOME, T=2.0)
+    with pytest.raises(SafetyStop, match="left the workspace") as exc:
+        run_replay(dev, Constant([400.0, 400.0, 400.0]), traj, safety=limits)
+    assert exc.value.trigger == "workspace"
+    assert_zero_after_stop(dev.link)
+    log = exc.value.run_log
+    assert log.meta["stop_reason"] == "safety: workspace"
+    assert 0 < log.n < traj.t.size
+
+
+def test_speed_limit():
+    dev = device()
+    with pytest.raises(SafetyStop, match="moves at") as exc:
+        run_replay(dev, Constant([600.0, 600.0, 600.0]), line(HOME, HOME, T=2.0),
+                   safety=SafetyLimits(speed=0.05, workspace_margin=None))
+    assert exc.value.trigger == "speed"
+    assert_zero_after_stop(dev.link)
+
+
+def test_emergency_stop_button():
+    dev = device(buttons=lambda t: 0x4 if t >= 0.25 else 0)
+    traj = line(HOME, (0.0, 0.02, 0.12), T=1.0)
+    with pytest.raises(SafetyStop, match="emergency-stop") as exc:
+        run_replay(dev, make_controller("adaptive"), traj, safety=SafetyLimits())
+    assert exc.value.trigger == "estop"
+    assert abs(exc.value.run_log.plant_t[-1] - 0.25) < 0.01
+    assert_zero_after_stop(dev.link)
+
+
+def test_controller_exception():
+    dev = device()
+    with pytest.raises(SafetyStop, match="controller raised ZeroDivisionError") as exc:
+        run_replay(dev, Constant([100.0, 100.0, 100.0], fail_at=30), line(HOME, HOME), safety=SafetyLimits())
+    assert exc.value.trigger == "controller"
+    assert isinstance(exc.value.__cause__, ZeroDivisionError)
+    assert_zero_after_stop(dev.link)
+
+
+def test_watchdog_with_a_fake_clock():
+    dev = device(realtime=True)
+    now = [0.0]
+    safe = SafePlant(dev, SafetyLimits(watchdog=0.005), clock=lambda: now[0])
+    safe.reset()
+    for _ in range(5):
+        now[0] += 0.001
+        safe.step(np.array([200.0, 200.0, 200.0]))
+    now[0] += 0.020  # a late cycle: its torque must not reach the motors
+    with pytest.raises(SafetyStop, match=r"\(watchdog\).*20\.0 ms"):
+        safe.step(np.array([200.0, 200.0, 200.0]))
+    assert_zero_after_stop(dev.link, max_tail=1)
+
+
+def test_watchdog_in_a_real_time_loop():
+    dev = device(realtime=True)
+
+    def stall(log, k):
+        if k == 40:
+            time.sleep(0.03)
+
+    with pytest.raises(SafetyStop) as exc:
+        run_replay(dev, Constant([150.0, 150.0, 150.0]), line(HOME, HOME, T=0.3),
+                   safety=SafetyLimits(watchdog=0.01), on_cycle=stall)
+    assert exc.value.trigger == "watchdog"
+    assert exc.value.run_log.n == 41
+    assert_zero_after_stop(dev.link)
+
+
+def test_heartbeat_stops_a_loop_that_hangs():
+    dev = device(realtime=True)
+    safe = SafePlant(dev, SafetyLimits(watchdog=0.005, heartbeat=True))
+    safe.reset()
+    for _ in range(5):
+        safe.step(np.array([200.0, 200.0, 200.0]))
+    time.sleep(0.1)  # the loop "hangs": no step for 100 ms
+    assert safe.latched is not None and safe.latched.trigger == "watchdog"
+    assert_zero_after_stop(dev.link, max_tail=1)
+    with pytest.raises(SafetyStop, match="latched"):
+        safe.step(np.zeros(3))
+    safe.close()
+
+
+def test_keyboard_interrupt_writes_zero():
+    dev = device()
+
+    def interrupt(log, k):
+        if k == 50:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_replay(dev, Constant([120.0, 120.0, 120.0]), line(HOME, HOME), safety=SafetyLimits(),
+                   on_cycle=interrupt)
+    assert_zero_after_stop(dev.link, max_tail=1)
+
+
+def test_stall_and_unplug_latch():
+    dev = device()
+    safe = SafePlant(dev)
+    safe.reset()
+    safe.step(np.array([100.0, 100.0, 100.0]))
+    dev.link.inject("stall")
+    with pytest.raises(LinkStalledError):
+        safe.step(np.array([100.0, 100.0, 100.0]))
+    assert safe.latched.trigger == "plant"
+    assert dev.link.commands[-1].zero
+    dev2 = device()
+    safe2 = SafePlant(dev2)
+    safe2.reset()
+    dev2.link.inject("unplug")
+    with pytest.raises(DeviceDisconnectedError):
+        safe2.step(np.array([100.0, 100.0, 100.0]))
+    assert safe2.latched.trigger == "plant"
+    with pytest.raises(PlantError):
+        safe2.step(np.zeros(3))
+
+
+def test_latch_needs_an_explicit_rearm():
+    dev = device()
+    safe = SafePlant(dev)
+    safe.reset()
+    with pytest.raises(SafetyStop):
+        safe.step(np.array([np.inf, 0.0, 0.0]))
+    n = len(dev.link.commands)
+    with pytest.raises(SafetyStop, match="latched"):
+        safe.step(np.array([100.0, 0.0, 0.0]))
+    assert all(c.zero for c in list(dev.link.commands)[n:])  # a latched stop only ever writes zero
+    with pytest.raises(SafetyStop, match="rearm"):
+        safe.reset()
+    safe.rearm()
+    safe.reset()
+    safe.step(np.array([100.0, 0.0, 0.0]))
+    assert not dev.link.commands[-1].zero
