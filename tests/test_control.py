@@ -116,9 +116,12 @@ def test_gamma_converges_under_persistent_excitation():
 
     r = sim.reset(ref(0.0)[0])
     c.reset(r)
-    for _ in range(6000):
+    err = []
+    for _ in range(10000):
         r = sim.step(c.step(r, *ref(r.t)))
-    assert c.gamma_hat == pytest.approx((486 + 300) / 972, rel=2e-3)
+        err.append(abs(c.gamma_hat - (486 + 300) / 972))
+    assert err[-1] < 1e-3 * (486 + 300) / 972
+    assert err[-1] < 0.05 * max(err[:2000])  # converged, not just started near the truth
 
 
 def test_adaptive_beats_computed_torque_in_the_realistic_plant():

@@ -31,7 +31,7 @@ def test_writes_figures_metrics_and_data(paper_run):
     assert len(c["adaptive"]["mass_settle_time_s"]) == 2
     assert len(c["adaptive"]["mass_error_end_of_phase"]) == 3
     s = metrics["scenario"]
-    assert s["toy_grams"] == 40.0 and s["K_d"] == 20.0 and s["k"] == 500.0 and s["Lambda"] == 100.0
+    assert s["toy_grams"] == 40.0 and s["K_d"] == 20.0 and s["k"] == 500.0 and s["Lambda"] == 150.0
     assert s["m_bar"] == 972.0 and s["sim"]["quantize"] is True and s["sim"]["friction"] == "stick"
 
 

@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 #: Default Lambda (1/s) for every axis; see docs/control.md for the trade-off measured.
-DEFAULT_LAMBDA = 100.0
+DEFAULT_LAMBDA = 150.0
 #: Default dead zone of the adaptation on |s| (m/s): one encoder tick (0.04 mm) times the
 #: default Lambda, plus the FOAW rate noise, is about the resolution of s.
 DEFAULT_DEAD_ZONE = 0.005
