@@ -88,7 +88,7 @@ def test_trace_is_exact_against_the_dense_influence_matrix():
         A = _dense_influence(t, lam)
         prob = _Problem(t, np.zeros((60, 1)))
         _, tr = prob.solve(lam / prob.hbar ** 3)
-        assert tr == pytest.approx(60 - np.trace(A), rel=1e-9)
+        assert tr[0] == pytest.approx(60 - np.trace(A), rel=1e-9)
 
 
 def test_gcv_minimum_matches_brute_force():
@@ -144,7 +144,7 @@ def test_discrepancy_matches_the_noise_level():
     prob = _Problem(t, Y)
     for c in range(2):
         rss, tr = prob.solve(s.mu[c], [c])
-        assert math.sqrt(rss[0] / tr) == pytest.approx(2e-3, rel=0.03)
+        assert math.sqrt(rss[0] / tr[0]) == pytest.approx(2e-3, rel=1e-3)
     # without a noise level, auto is GCV; an explicit noise in the spec wins
     assert smoothing_spline(t, Y).criterion == "gcv"
     s2 = smoothing_spline(t, Y, "noise=4e-3", noise_std=2e-3)
@@ -156,17 +156,22 @@ def test_compiled_kernel_equals_plain_python():
         pytest.skip("numba not installed: only the plain-Python kernel exists")
     t, Y = _data(n=200, seed=7)
     prob = _Problem(t, Y)
+    mu = np.array([123.0, 4.5e3])  # each column at its own mu
     outs = []
-    for fn in (_reinsch.gcv_terms, _reinsch.gcv_terms.py_func):
-        G = np.empty_like(prob.G)
-        RES = np.empty_like(prob.RES)
-        rss = np.empty(2)
-        ok, tr = fn(*prob.bands, prob.QtY, 123.0, True, G, RES, rss, *(np.empty(198) for _ in range(3)))
+    for fn in (_reinsch.solve_columns, _reinsch.solve_columns.py_func):
+        G = np.empty((198, 2))
+        RES = np.empty((200, 2))
+        rss, tr = np.empty(2), np.empty(2)
+        ok = fn(*prob.bands, prob.QtY, mu, True, G, RES, rss, tr, *(np.empty((198, 2)) for _ in range(3)))
         outs.append((ok, tr, G, RES, rss))
     assert outs[0][0] and outs[1][0]
-    assert outs[0][1] == pytest.approx(outs[1][1], rel=1e-12)
-    for a, b in zip(outs[0][2:], outs[1][2:], strict=True):
+    for a, b in zip(outs[0][1:], outs[1][1:], strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-18)
+    # a column at its own mu is the same as that column alone
+    for c in range(2):
+        rss1, tr1 = prob.solve(mu[c], [c])
+        assert rss1[0] == pytest.approx(outs[0][4][c], rel=1e-12)
+        assert tr1[0] == pytest.approx(outs[0][1][c], rel=1e-12)
 
 
 def test_spline_input_errors():
@@ -494,3 +499,45 @@ def test_reference_is_cheap():
         tr.reference(tq)
     per_call = (time.perf_counter() - t0) / len(ts)
     assert per_call < 50e-6  # measured ~3 us; loose for loaded machines
+
+
+def test_triangular_smooth_cannot_overshoot():
+    from falconlfd.fitting._prepare import triangular_smooth
+
+    x = np.r_[np.zeros(100), np.linspace(0, 1, 50), np.ones(100)][:, None]
+    y = triangular_smooth(x, 21)
+    assert y.shape == x.shape
+    assert y.min() >= 0.0 and y.max() <= 1.0
+    assert np.all(np.diff(y[:, 0]) >= -1e-15)  # monotone in, monotone out
+    np.testing.assert_allclose(triangular_smooth(np.arange(30.0)[:, None], 5)[5:-5, 0], np.arange(5, 25.0))
+    with pytest.raises(InputError, match="width"):
+        triangular_smooth(x, 0)
+
+
+def test_plain_python_fallback_gives_the_same_fit(tmp_path):
+    """FALCONLFD_JIT=0 (no numba): same kernels as plain Python, same smoothing chosen."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json, sys\n"
+        "from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration\n"
+        "from falconlfd.fitting import fit_trajectory, _reinsch\n"
+        "r = MinimumJerkReach((0.005, -0.052, 0.108), (0.0, 0.05, 0.14), 0.5, t_start=0.2, seed=1)\n"
+        "d, _ = scripted_demonstration(r, idle_before=0.2, idle_after=0.2, seed=2)\n"
+        "tr = fit_trajectory(d, rest_to_rest=True)\n"
+        "json.dump({'jit': _reinsch.JIT, 'lam': [a['lambda'] for a in tr.meta['smoothing']['axes']],\n"
+        "           'x': tr.x[::50].tolist(), 'qdd': tr.qdd[::50].tolist()}, sys.stdout)\n"
+    )
+    runs = {}
+    for jit in ("0", "1"):
+        env = dict(os.environ, FALCONLFD_JIT=jit)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+        assert r.returncode == 0, r.stderr
+        runs[jit] = json.loads(r.stdout)
+    assert runs["0"]["jit"] is False
+    np.testing.assert_allclose(runs["0"]["lam"], runs["1"]["lam"], rtol=1e-6)
+    np.testing.assert_allclose(runs["0"]["x"], runs["1"]["x"], atol=1e-12)
+    np.testing.assert_allclose(runs["0"]["qdd"], runs["1"]["qdd"], rtol=1e-6, atol=1e-9)

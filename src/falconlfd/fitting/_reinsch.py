@@ -52,7 +52,7 @@ import numpy as np
 
 from .._kernels import JIT, jit
 
-__all__ = ["JIT", "structure", "qt_times", "gcv_terms"]
+__all__ = ["JIT", "structure", "qt_times", "solve_columns"]
 
 
 def structure(tau: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -89,8 +89,8 @@ def qt_times(al: np.ndarray, be: np.ndarray, ga: np.ndarray, Y: np.ndarray) -> n
 
 
 @jit
-def gcv_terms(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, dinv, a, b):
-    """Solve the scaled system for every column of ``QtY`` at one ``mu``.
+def solve_columns(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, tr, dinv, a, b):
+    """Solve the scaled system for every column ``c`` of ``QtY`` at its own ``mu[c]``.
 
     Parameters
     ----------
@@ -98,8 +98,8 @@ def gcv_terms(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, 
         Output of :func:`structure`.
     QtY : ndarray, shape (m, k)
         :math:`\\tilde Q^T Y`, from :func:`qt_times`.
-    mu : float
-        Scaled smoothing parameter :math:`\\mu = \\lambda / \\bar h^3` (>= 0).
+    mu : ndarray, shape (k,)
+        Scaled smoothing parameter :math:`\\mu = \\lambda / \\bar h^3` (>= 0) per column.
     want_trace : bool
         Whether to compute :math:`\\mathrm{tr}(I - A)` (the selected inverse).
     G : ndarray, shape (m, k)
@@ -108,62 +108,65 @@ def gcv_terms(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, 
         Out: residuals :math:`y - g = \\mu \\tilde Q \\tilde\\gamma`.
     rss : ndarray, shape (k,)
         Out: residual sums of squares.
-    dinv, a, b : ndarray, shape (m,)
-        Workspace: reciprocal pivots and the two sub-diagonals of L.
+    tr : ndarray, shape (k,)
+        Out: :math:`\\mathrm{tr}(I - A)` per column (NaN unless ``want_trace``).
+    dinv, a, b : ndarray, shape (m, k)
+        Workspace: reciprocal pivots and the two sub-diagonals of each column's L.
 
     Returns
     -------
     ok : bool
-        False if the factorisation lost positive definiteness (then nothing is valid).
-    trace : float
-        :math:`\\mathrm{tr}(I - A)` (NaN unless ``want_trace``).
+        False if a factorisation lost positive definiteness (then nothing is valid).
 
     Notes
     -----
-    The loops run over the knots with the columns innermost, so the recurrences of the
-    columns (independent of each other) overlap in the processor; the residuals are
-    accumulated in the back substitution.
+    All loops run over the knots with the columns innermost: the recurrences of the
+    columns are independent, so they overlap in the processor and k columns (even with k
+    different ``mu``, each with its own factorisation) cost little more than one. The
+    residuals are accumulated during the back substitution.
     """
     m = r0.shape[0]
     k = QtY.shape[1]
-    # L D L^T of B = R + mu P (pentadiagonal); keep 1/d
-    d1 = 0.0
-    d2 = 0.0
+    d1 = np.zeros(k)
+    d2 = np.zeros(k)
+    # L D L^T of B = R + mu P (pentadiagonal), per column; keep 1/d
     for j in range(m):
-        dj = r0[j] + mu * p0[j]
-        e1 = r1[j] + mu * p1[j]
-        if j >= 1:
-            dj -= a[j - 1] * a[j - 1] * d1
-            e1 -= b[j - 1] * a[j - 1] * d1
-        if j >= 2:
-            dj -= b[j - 2] * b[j - 2] * d2
-        if not dj > 0.0:
-            return False, np.nan
-        inv = 1.0 / dj
-        dinv[j] = inv
-        a[j] = e1 * inv if j + 1 < m else 0.0
-        b[j] = mu * p2[j] * inv if j + 2 < m else 0.0
-        d2 = d1
-        d1 = dj
+        for c in range(k):
+            mc = mu[c]
+            dj = r0[j] + mc * p0[j]
+            e1 = r1[j] + mc * p1[j]
+            if j >= 1:
+                dj -= a[j - 1, c] * a[j - 1, c] * d1[c]
+                e1 -= b[j - 1, c] * a[j - 1, c] * d1[c]
+            if j >= 2:
+                dj -= b[j - 2, c] * b[j - 2, c] * d2[c]
+            if not dj > 0.0:
+                return False
+            inv = 1.0 / dj
+            dinv[j, c] = inv
+            a[j, c] = e1 * inv if j + 1 < m else 0.0
+            b[j, c] = mc * p2[j] * inv if j + 2 < m else 0.0
+            d2[c] = d1[c]
+            d1[c] = dj
     # forward substitution L z = Q^T y (z stored in G)
     for j in range(m):
         for c in range(k):
             z = QtY[j, c]
             if j >= 1:
-                z -= a[j - 1] * G[j - 1, c]
+                z -= a[j - 1, c] * G[j - 1, c]
             if j >= 2:
-                z -= b[j - 2] * G[j - 2, c]
+                z -= b[j - 2, c] * G[j - 2, c]
             G[j, c] = z
-    # back substitution D L^T g = z, residuals r = mu Q g as the g's become final
+    # back substitution D L^T g = z; residuals r = mu Q g as the g's become final
     for c in range(k):
         rss[c] = 0.0
     for j in range(m - 1, -1, -1):
         for c in range(k):
-            z = G[j, c] * dinv[j]
+            z = G[j, c] * dinv[j, c]
             if j + 1 < m:
-                z -= a[j] * G[j + 1, c]
+                z -= a[j, c] * G[j + 1, c]
             if j + 2 < m:
-                z -= b[j] * G[j + 2, c]
+                z -= b[j, c] * G[j + 2, c]
             G[j, c] = z
             # row j + 2 of Q g involves g_j, g_{j+1}, g_{j+2}: all final now
             r = ga[j] * z
@@ -171,31 +174,35 @@ def gcv_terms(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, 
                 r += be[j + 1] * G[j + 1, c]
             if j + 2 < m:
                 r += al[j + 2] * G[j + 2, c]
-            r *= mu
+            r *= mu[c]
             RES[j + 2, c] = r
             rss[c] += r * r
     for c in range(k):
-        # rows 0 and 1
-        r1v = mu * (al[1] * G[1, c] + be[0] * G[0, c]) if m > 1 else mu * be[0] * G[0, c]
-        r0v = mu * al[0] * G[0, c]
+        r1v = mu[c] * (al[1] * G[1, c] + be[0] * G[0, c]) if m > 1 else mu[c] * be[0] * G[0, c]
+        r0v = mu[c] * al[0] * G[0, c]
         RES[1, c] = r1v
         RES[0, c] = r0v
         rss[c] += r0v * r0v + r1v * r1v
     if not want_trace:
-        return True, np.nan
+        for c in range(k):
+            tr[c] = np.nan
+        return True
     # five central bands of Sigma = B^-1, backwards (Hutchinson & de Hoog 1985)
-    tr = 0.0
-    S11 = 0.0
-    S12 = 0.0
-    S22 = 0.0
+    S11 = np.zeros(k)
+    S12 = np.zeros(k)
+    S22 = np.zeros(k)
+    acc = np.zeros(k)
     for j in range(m - 1, -1, -1):
-        aj = a[j]
-        bj = b[j]
-        v2 = -aj * S12 - bj * S22
-        v1 = -aj * S11 - bj * S12
-        v0 = dinv[j] - aj * v1 - bj * v2
-        tr += v0 * p0[j] + 2.0 * (v1 * p1[j] + v2 * p2[j])
-        S22 = S11
-        S11 = v0
-        S12 = v1
-    return True, mu * tr
+        for c in range(k):
+            aj = a[j, c]
+            bj = b[j, c]
+            v2 = -aj * S12[c] - bj * S22[c]
+            v1 = -aj * S11[c] - bj * S12[c]
+            v0 = dinv[j, c] - aj * v1 - bj * v2
+            acc[c] += v0 * p0[j] + 2.0 * (v1 * p1[j] + v2 * p2[j])
+            S22[c] = S11[c]
+            S11[c] = v0
+            S12[c] = v1
+    for c in range(k):
+        tr[c] = mu[c] * acc[c]
+    return True

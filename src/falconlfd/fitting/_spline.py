@@ -219,30 +219,27 @@ class _Problem:
         self.bands = _reinsch.structure(np.diff(t) / self.hbar)
         al, be, ga = self.bands[5:]
         self.QtY = np.ascontiguousarray(_reinsch.qt_times(al, be, ga, Y))
-        m = n - 2
-        self.G = np.empty((m, ncol))
-        self.RES = np.empty((n, ncol))
-        self.work = tuple(np.empty(m) for _ in range(3))
 
-    def solve(self, mu: float, cols=None, trace: bool = True) -> tuple[np.ndarray, float]:
-        """RSS per column and tr(I - A) at ``mu`` (NaNs if the factorisation failed).
+    def solve(self, mu, cols=None, trace: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """RSS and tr(I - A) per column, each column at its ``mu`` (scalar: all the same).
 
-        The solution (scaled second derivatives, residuals) stays in ``self._last``.
+        NaNs if a factorisation failed. The solution (scaled second derivatives,
+        residuals) stays in ``self._last``.
         """
-        if cols is None:
-            QtY, G, RES = self.QtY, self.G, self.RES
-        else:
-            QtY = np.ascontiguousarray(self.QtY[:, cols])
-            G = np.empty(QtY.shape)
-            RES = np.empty((self.n, QtY.shape[1]))
-        rss = np.empty(QtY.shape[1])
-        ok, tr = self.k.gcv_terms(*self.bands, QtY, float(mu), trace, G, RES, rss, *self.work)
-        if not ok:
-            return np.full(QtY.shape[1], np.nan), math.nan
+        QtY = self.QtY if cols is None else np.ascontiguousarray(self.QtY[:, cols])
+        m, k = QtY.shape
+        mus = np.ascontiguousarray(np.broadcast_to(np.asarray(mu, dtype=float), (k,)))
+        G = np.empty((m, k))
+        RES = np.empty((self.n, k))
+        rss = np.empty(k)
+        tr = np.empty(k)
+        work = (np.empty((m, k)), np.empty((m, k)), np.empty((m, k)))
+        if not self.k.solve_columns(*self.bands, QtY, mus, trace, G, RES, rss, tr, *work):
+            return np.full(k, np.nan), np.full(k, np.nan)
         self._last = (G, RES)
         return rss, tr
 
-    def gcv(self, mu: float, cols=None) -> np.ndarray:
+    def gcv(self, mu, cols=None) -> np.ndarray:
         rss, tr = self.solve(mu, cols)
         return self.n * rss / (tr * tr)
 
@@ -263,27 +260,60 @@ def _noise(noise_std, ncol: int) -> np.ndarray | None:
     return s
 
 
+#: Iteration limit of the discrepancy root search (Illinois method, all columns at once).
+ROOT_MAX_ITER = 60
+#: The root search also stops when log(sigma_hat^2 / sigma^2) is this small.
+ROOT_FTOL = 1e-4
+
+
+def _discrepancy_roots(prob: _Problem, cols: list[int], a: np.ndarray, b: np.ndarray, Fa: np.ndarray,
+                       Fb: np.ndarray, s2: np.ndarray, xtol: float) -> np.ndarray:
+    """Roots in log10(mu) of F = log(RSS / (sigma^2 tr(I - A))) for columns ``cols``.
+
+    Each root is bracketed by ``[a, b]`` (F(a) < 0 <= F(b)).
+
+    The Illinois variant of regula falsi (Dowell & Jarratt 1971), run for all columns
+    in lockstep so that one kernel call (each column at its own mu) serves every column.
+    """
+    a, b, Fa, Fb = a.copy(), b.copy(), Fa.copy(), Fb.copy()
+    x = 0.5 * (a + b)
+    side = np.zeros(a.shape, dtype=int)
+    done = np.zeros(a.shape, dtype=bool)
+    for _ in range(ROOT_MAX_ITER):
+        x = np.where(done, x, b - Fb * (b - a) / (Fb - Fa))
+        rss, tr = prob.solve(10.0 ** x, cols)
+        F = np.log(np.maximum(rss, 1e-300) / (s2 * tr))
+        left = F < 0.0
+        # Illinois: halve the function value of the end kept twice in a row
+        Fb = np.where(left & (side == -1), 0.5 * Fb, Fb)
+        Fa = np.where(~left & (side == 1), 0.5 * Fa, Fa)
+        a, Fa = np.where(left, x, a), np.where(left, F, Fa)
+        b, Fb = np.where(left, b, x), np.where(left, Fb, F)
+        side = np.where(left, -1, 1)
+        done |= (np.abs(F) < ROOT_FTOL) | (b - a < xtol)
+        if done.all():
+            break
+    return x
+
+
 def _select(prob: _Problem, spec: SmoothingSpec, criterion: str, sigma: np.ndarray | None):
     """log10(mu) per column and whether it sits at an end of the search interval."""
-    from scipy.optimize import brentq
-
     ncol = prob.QtY.shape[1]
     lo, hi = (math.log10(v) for v in spec.mu_bounds)
     grid = np.arange(lo, hi + 0.5 * spec.grid_step, spec.grid_step)
     grid[-1] = min(grid[-1], hi)
     RSS = np.empty((grid.shape[0], ncol))
-    TR = np.empty(grid.shape[0])
+    TR = np.empty((grid.shape[0], ncol))
     for j, e in enumerate(grid):
         RSS[j], TR[j] = prob.solve(10.0 ** e)
     valid = np.isfinite(TR) & (TR > 0.0)
     if not valid.any():
         raise InputError("automatic smoothing failed: no trial lambda gave a valid fit")
     logmu = np.empty(ncol)
-    at_bound = np.zeros(ncol, dtype=bool)
-    for c in range(ncol):
-        if criterion == "gcv":
-            score = np.where(valid, prob.n * RSS[:, c] / np.where(valid, TR, 1.0) ** 2, np.inf)
-            j = int(np.argmin(score))
+    if criterion == "gcv":
+        score = np.where(valid, prob.n * RSS / np.where(valid, TR, 1.0) ** 2, np.inf)
+        for c in range(ncol):
+            j = int(np.argmin(score[:, c]))
             a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.shape[0] - 1)]
 
             def f(e: float, c: int = c) -> float:
@@ -291,25 +321,25 @@ def _select(prob: _Problem, spec: SmoothingSpec, criterion: str, sigma: np.ndarr
                 return v if np.isfinite(v) else math.inf
 
             e, v = _brent_log(f, a, b, spec.xtol)
-            logmu[c] = e if v <= score[j] else grid[j]  # never worse than the scan
-        else:
-            s2 = sigma[c] ** 2
-            F = np.where(valid, np.log(np.maximum(RSS[:, c], 1e-300) / (s2 * np.where(valid, TR, 1.0))),
-                         np.nan)
-            above = np.flatnonzero(valid & (F >= 0.0))
+            logmu[c] = e if v <= score[j, c] else grid[j]  # never worse than the scan
+    else:
+        s2 = sigma ** 2
+        F = np.where(valid, np.log(np.maximum(RSS, 1e-300) / (s2 * np.where(valid, TR, 1.0))), np.nan)
+        bracket = []
+        for c in range(ncol):
+            above = np.flatnonzero(valid[:, c] & (F[:, c] >= 0.0))
             if above.size == 0:  # smoother than the noise level even at the top: smoothest fit
-                logmu[c] = grid[np.flatnonzero(valid)[-1]]
-            elif above[0] == 0 or not valid[above[0] - 1]:
+                logmu[c] = grid[np.flatnonzero(valid[:, c])[-1]]
+            elif above[0] == 0 or not valid[above[0] - 1, c]:
                 logmu[c] = grid[above[0]]
             else:
-                j = int(above[0])
-
-                def F1(e: float, c: int = c, s2: float = s2) -> float:
-                    rss, tr = prob.solve(10.0 ** e, [c])
-                    return math.log(max(rss[0], 1e-300) / (s2 * tr))
-
-                logmu[c] = brentq(F1, grid[j - 1], grid[j], xtol=spec.xtol)
-        at_bound[c] = logmu[c] - lo < 2 * spec.xtol or hi - logmu[c] < 2 * spec.xtol
+                bracket.append((c, int(above[0])))
+        if bracket:
+            cols = [c for c, _ in bracket]
+            j = np.array([jj for _, jj in bracket])
+            logmu[cols] = _discrepancy_roots(prob, cols, grid[j - 1], grid[j], F[j - 1, cols], F[j, cols],
+                                             s2[cols], spec.xtol)
+    at_bound = (logmu - lo < 2 * spec.xtol) | (hi - logmu < 2 * spec.xtol)
     return logmu, at_bound
 
 
@@ -365,23 +395,17 @@ def smoothing_spline(t, Y, smoothing: str | SmoothingSpec | None = "auto", *,
         criterion = "fixed"
         mu = np.full(ncol, spec.lam / h3)
         at_bound = np.zeros(ncol, dtype=bool)
-    # final solve: all columns at once for an explicit lambda, column by column otherwise
-    groups = [list(range(ncol))] if not spec.auto else [[c] for c in range(ncol)]
-    g = np.empty_like(Y)
+    # final solve: every column at its own lambda, in one pass
+    rss, tr = prob.solve(mu)
+    if not np.all(np.isfinite(tr)):
+        raise InputError(f"the smoothing spline system is not positive definite at "
+                         f"lambda = {np.array2string(mu * h3, precision=3)}")
+    G, RES = prob._last
+    g = Y - RES
     M = np.zeros_like(Y)
-    gcv = np.empty(ncol)
-    dof = np.empty(ncol)
-    for cols in groups:
-        m_c = mu[cols[0]]
-        rss, tr = prob.solve(m_c, cols)
-        if not np.isfinite(tr):
-            raise InputError(f"the smoothing spline system is not positive definite at "
-                             f"lambda = {m_c * h3:.3g} (mu = {m_c:.3g})")
-        G, RES = prob._last
-        g[:, cols] = Y[:, cols] - RES
-        M[1:-1, cols] = G / prob.hbar ** 2
-        gcv[cols] = prob.n * rss / (tr * tr) if tr > 0 else math.nan
-        dof[cols] = prob.n - tr
+    M[1:-1] = G / prob.hbar ** 2
+    gcv = np.where(tr > 0, prob.n * rss / np.where(tr > 0, tr * tr, 1.0), np.nan)
+    dof = prob.n - tr
     return SmoothingSpline(t=t, g=g, M=M, lam=mu * h3, mu=mu, gcv=gcv, dof=dof, auto=spec.auto,
                            at_bound=at_bound, criterion=criterion,
                            noise_std=sigma if criterion == "discrepancy" else None, squeeze=squeeze)
