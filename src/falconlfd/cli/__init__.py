@@ -26,6 +26,7 @@ def _root() -> None:
     """Teach the Novint Falcon a movement by showing it; replay it with adaptive payload control."""
 
 
+from . import _device  # noqa: E402,F401,I001
 from . import _experiment, _model  # noqa: E402,F401  (they register their commands)
 
 
