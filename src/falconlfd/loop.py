@@ -624,6 +624,14 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
             _check_homed(r, plant)
             controller.reset(r)
             p0 = _Fk()(r.ticks)
+            if plant.realtime and np.all(np.isfinite(p0)):
+                # warm-up: the first call of a controller may compile or import (tens of ms);
+                # one discarded step at rest, then a fresh reset, keeps that out of the schedule
+                z3 = np.zeros(3)
+                controller.step(r, p0, z3, z3)
+                _log_reading(log, 0, r)  # touches the log's pages and allocates truth columns
+                _log_state(log, 0, controller.state)
+                controller.reset(r)
             if not np.all(np.isfinite(p0)):
                 raise PlantError(f"{plant.name}: forward kinematics failed at the first reading "
                                  f"(ticks {r.ticks})")
