@@ -174,6 +174,26 @@ def test_compiled_kernel_equals_plain_python():
         assert tr1[0] == pytest.approx(outs[0][1][c], rel=1e-12)
 
 
+def test_lapack_fallback_equals_the_kernel():
+    t, Y = _data(n=300, seed=8)
+    Y = np.c_[Y, Y[:, 0] ** 2]
+    prob = _Problem(t, Y)
+    for mu in (np.array([50.0, 50.0, 50.0]), np.array([3.0, 4e4, 2e7])):
+        outs = []
+        for lapack in (False, True):
+            G, RES = np.empty((298, 3)), np.empty((300, 3))
+            rss, tr = np.empty(3), np.empty(3)
+            if lapack:
+                ok = _reinsch.solve_columns_lapack(*prob.bands, prob.QtY, mu, True, G, RES, rss, tr)
+            else:
+                ok = _reinsch.solve_columns(*prob.bands, prob.QtY, mu, True, G, RES, rss, tr,
+                                            *(np.empty((298, 3)) for _ in range(3)))
+            assert ok
+            outs.append((G, RES, rss, tr))
+        for a, b in zip(*outs, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-300)
+
+
 def test_spline_input_errors():
     t, Y = _data(n=50)
     with pytest.raises(InputError, match="at least 5 samples"):

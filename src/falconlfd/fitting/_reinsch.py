@@ -2,7 +2,8 @@ r"""O(n) kernels of the cubic smoothing spline in Reinsch's form, with the exact
 
 Pure arithmetic on banded arrays, compiled with numba when it is available (the ``fast``
 extra; the decorator is :func:`falconlfd._kernels.jit`, so ``FALCONLFD_JIT=0`` runs the same
-code as plain Python). No input checking: :mod:`falconlfd.fitting._spline` owns that.
+code as plain Python). No input checking: :mod:`falconlfd.fitting._spline` owns that. Without numba,
+:func:`solve_columns_lapack` does the same work with LAPACK's banded Cholesky.
 
 Formulation (Green & Silverman 1994, ch. 2; Reinsch 1967)
 ---------------------------------------------------------
@@ -52,7 +53,7 @@ import numpy as np
 
 from .._kernels import JIT, jit
 
-__all__ = ["JIT", "structure", "qt_times", "solve_columns"]
+__all__ = ["JIT", "structure", "qt_times", "solve_columns", "solve_columns_lapack"]
 
 
 def structure(tau: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -205,4 +206,65 @@ def solve_columns(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, r
             S12[c] = v1
     for c in range(k):
         tr[c] = mu[c] * acc[c]
+    return True
+
+
+def _trace_from_cholesky(U: np.ndarray, p0: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> float:
+    """tr(B^-1 P) from the upper banded Cholesky factor ``U`` of B (plain Python loop)."""
+    u0 = U[2]
+    inv = 1.0 / u0
+    a = (np.r_[U[1, 1:], 0.0] * inv).tolist()
+    b = (np.r_[U[0, 2:], 0.0, 0.0] * inv).tolist()
+    dinv = (inv * inv).tolist()
+    q0, q1, q2 = p0.tolist(), p1.tolist(), p2.tolist()
+    acc = 0.0
+    S11 = S12 = S22 = 0.0
+    for j in range(len(dinv) - 1, -1, -1):
+        aj = a[j]
+        bj = b[j]
+        v2 = -aj * S12 - bj * S22
+        v1 = -aj * S11 - bj * S12
+        v0 = dinv[j] - aj * v1 - bj * v2
+        acc += v0 * q0[j] + 2.0 * (v1 * q1[j] + v2 * q2[j])
+        S22 = S11
+        S11 = v0
+        S12 = v1
+    return acc
+
+
+def solve_columns_lapack(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G, RES, rss, tr):
+    """:func:`solve_columns` without numba: LAPACK banded Cholesky, same results.
+
+    The factorisation and the solves run in LAPACK (``pbtrf``/``pbtrs`` through scipy);
+    only the trace recursion is a Python loop. Used when numba is not available, where
+    the plain-Python :func:`solve_columns` would be some 300 times slower than compiled.
+    """
+    from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+
+    m, k = QtY.shape
+    done: dict[float, tuple[np.ndarray, float]] = {}
+    for c in range(k):
+        mc = float(mu[c])
+        if mc not in done:
+            ab = np.empty((3, m))
+            ab[2] = r0 + mc * p0
+            ab[1, 0] = 0.0
+            ab[1, 1:] = (r1 + mc * p1)[:-1]
+            ab[0, :2] = 0.0
+            ab[0, 2:] = (mc * p2)[:-2]
+            try:
+                U = cholesky_banded(ab, lower=False, check_finite=False)
+            except LinAlgError:
+                return False
+            t = mc * _trace_from_cholesky(U, p0, p1, p2) if want_trace else np.nan
+            done[mc] = (U, t)
+        U, t = done[mc]
+        G[:, c] = cho_solve_banded((U, False), QtY[:, c], check_finite=False)
+        tr[c] = t
+    R = np.zeros((m + 2, k))
+    R[:-2] += al[:, None] * G
+    R[1:-1] += be[:, None] * G
+    R[2:] += ga[:, None] * G
+    RES[:] = R * np.asarray(mu)[None, :]
+    rss[:] = np.einsum("ij,ij->j", RES, RES)
     return True

@@ -29,16 +29,19 @@ both computed exactly in O(n) per trial value (the trace by Hutchinson & de Hoog
   GCV assumes independent errors. Encoder quantisation breaks that: while the grip moves
   slowly (the start and end of every reach, a still hand) successive samples share a
   count, so the error is a correlated staircase that GCV takes for signal, and it
-  undersmooths by two to four decades of :math:`\lambda` (velocity errors 7 times, and
-  acceleration errors 70 times, the best attainable on scripted reaches). The
-  quantisation level is known, though, so the discrepancy principle applies, and it
-  lands within a factor 1.3 (velocity) and 1.2 (acceleration) of the best attainable
-  error on the same reaches (docs/trajectory-format.md, "Choice of the criterion").
+  undersmooths by two to four decades of :math:`\lambda`: on the paper's reach its
+  velocity error is 3 to 5 times, and its acceleration error 27 to 36 times, that of the
+  discrepancy choice. The quantisation level is known, though, so the discrepancy
+  principle applies, and it lands within a factor 1.0-1.44 (velocity) and 1.04-1.11
+  (acceleration) of the best single :math:`\lambda` chosen knowing the truth
+  (``make bench``; docs/trajectory-format.md, "Choice of the criterion").
 
 The search runs over :math:`\log_{10}\mu`, :math:`\mu = \lambda / \bar h^3`: a coarse scan
-on a fixed grid (all columns at once, one factorisation per grid point), then per column
-a bounded Brent minimisation (GCV) or a Brent root search (discrepancy) within the
-bracket the scan found. The scan guards against the local minima GCV curves can have.
+on a fixed grid (one decade apart by default; all columns in one kernel call per grid
+point), then, within the bracket the scan found, a bounded Brent minimisation per column
+(GCV) or an Illinois root search run for all columns in lockstep, each at its own
+:math:`\mu`, again one kernel call per step (discrepancy). The scan guards against the
+local minima GCV curves can have.
 
 Symbols
 -------
@@ -233,8 +236,12 @@ class _Problem:
         RES = np.empty((self.n, k))
         rss = np.empty(k)
         tr = np.empty(k)
-        work = (np.empty((m, k)), np.empty((m, k)), np.empty((m, k)))
-        if not self.k.solve_columns(*self.bands, QtY, mus, trace, G, RES, rss, tr, *work):
+        if self.k.JIT:
+            work = (np.empty((m, k)), np.empty((m, k)), np.empty((m, k)))
+            ok = self.k.solve_columns(*self.bands, QtY, mus, trace, G, RES, rss, tr, *work)
+        else:
+            ok = self.k.solve_columns_lapack(*self.bands, QtY, mus, trace, G, RES, rss, tr)
+        if not ok:
             return np.full(k, np.nan), np.full(k, np.nan)
         self._last = (G, RES)
         return rss, tr
@@ -373,9 +380,9 @@ def smoothing_spline(t, Y, smoothing: str | SmoothingSpec | None = "auto", *,
 
     Notes
     -----
-    Cost O(n) per trial lambda; automatic mode tries about 30 values on the shared scan
-    and about 10 per column in the refinement. With numba (the ``fast`` extra) 10,000
-    samples and three columns take a few milliseconds.
+    Cost O(n) per kernel call; automatic mode makes 14 calls for the scan and about 6
+    (discrepancy) or 3 x 12 (GCV) for the refinement. With numba (the ``fast`` extra),
+    10,000 samples and three columns take about 13 ms (discrepancy) or 18 ms (GCV).
     """
     spec = parse_smoothing(smoothing)
     t, Y, squeeze = _check_data(t, Y)
