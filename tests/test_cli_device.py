@@ -1,0 +1,118 @@
+"""The device commands end to end: record over the emulated USB Falcon, fit, replay over
+the emulated Falcon and the simulator; the fault path; `devices` with and without Falcons."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import falconlfd.device as device_pkg
+from falconlfd.cli import main
+from falconlfd.device import BackendError, FalconInfo
+from falconlfd.loop import PHASE_TRAJECTORY, RunLog
+from falconlfd.storage import load_demonstration, load_trajectory
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_devices_none_found(capsys, monkeypatch):
+    monkeypatch.setattr(device_pkg, "find_falcons", lambda: [])
+    code, out, _ = run(capsys, "devices")
+    assert code == 1
+    assert "No Falcon found" in out and "udev rule" in out and "plugged in" in out
+
+
+def test_devices_backend_missing(capsys, monkeypatch):
+    def no_backend():
+        raise BackendError("no libusb-1.0 library could be loaded")
+
+    monkeypatch.setattr(device_pkg, "find_falcons", no_backend)
+    code, out, _ = run(capsys, "devices")
+    assert code == 1 and "libusb" in out
+
+
+def test_devices_lists(capsys, monkeypatch):
+    found = [FalconInfo("A100", 1, 4, "FALCON HAPTIC"),
+             FalconInfo(None, 1, 5, None, "permission denied; udev")]
+    monkeypatch.setattr(device_pkg, "find_falcons", lambda: found)
+    code, out, _ = run(capsys, "devices")
+    assert code == 0
+    assert "Falcon A100 (bus 001 address 004, FALCON HAPTIC)" in out
+    assert "cannot be opened: permission denied" in out
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """record over the emulated USB Falcon, then fit (module scope: done once)."""
+    d = tmp_path_factory.mktemp("cli")
+    assert main(["record", "--device", "emulated", "-o", str(d / "demo.h5"), "--reach-duration", "2.0",
+                 "--log", str(d / "record.run.h5")]) == 0
+    assert main(["fit", str(d / "demo.h5"), "-o", str(d / "traj.h5")]) == 0
+    return d
+
+
+def test_record_writes_the_demonstration(recorded):
+    demo = load_demonstration(recorded / "demo.h5")
+    # press at 1.0 s, reach from 1.5 s for 2 s, press again 0.5 s after: 3.0 s of samples
+    assert abs(demo.duration - 3.0) < 0.01
+    assert np.allclose(np.diff(demo.t), 0.001)
+    log = RunLog.load(recorded / "record.run.h5")
+    assert log.meta["mode"] == "record" and log.meta["stop_reason"] == "button"
+
+
+def test_replay_emulated_with_payload_and_figures(recorded, capsys):
+    out = recorded / "run.h5"
+    code, text, _ = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated", "--controller",
+                        "adaptive", "--payload", "+40g@0.5", "-o", str(out), "--plot")
+    assert code == 0, text
+    assert "tracking error" in text and "figures:" in text
+    log = RunLog.load(out)
+    traj = load_trajectory(recorded / "traj.h5")
+    rows = log.phase == PHASE_TRAJECTORY
+    assert np.allclose(log.t[rows], traj.t)
+    assert np.linalg.norm(log.truth_x[rows] - traj.x, axis=1).max() < 5e-3
+    # the toy arrives 0.5 s after the trajectory starts, in trajectory time
+    t_arrive = log.t[np.flatnonzero(log.truth_payload > 0)[0]]
+    assert abs(t_arrive - (traj.t[0] + 0.5)) < 0.003
+    assert log.gamma_hat[-1] > log.gamma_hat[log.start_index]  # the estimate rose with the toy
+    figs = recorded / "run_figures"
+    assert {p.name for p in figs.iterdir()} >= {"positions_velocities.png", "payload_estimate.png"}
+
+
+def test_replay_sim_pd(recorded, capsys):
+    code, text, _ = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "sim", "--controller", "pd",
+                        "-o", str(recorded / "pd.h5"), "--approach", "0.5")
+    assert code == 0 and "tracking error" in text
+    assert RunLog.load(recorded / "pd.h5").meta["controller"] == "pd"
+
+
+def test_replay_fault_ends_in_a_clear_message(recorded, capsys):
+    out = recorded / "stall.h5"
+    code, text, err = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated",
+                          "--fault", "stall@0.3", "-o", str(out))
+    assert code == 3
+    assert "link stalled" in err and "zero torque was sent" in err
+    log = RunLog.load(out)  # the partial log is written
+    assert log.meta["stop_reason"] == "error: LinkStalledError" and abs(log.n - 300) < 10
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--device", "sim", "--fault", "stall@1"], "--fault needs --device emulated"),
+    (["--device", "emulated", "--fault", "melt@1"], "unknown fault 'melt'"),
+    (["--device", "emulated", "--fault", "stall"], "NAME@SECONDS"),
+    (["--device", "usb", "--payload", "+40g@1"], "simulated toy"),
+])
+def test_replay_usage_errors(recorded, capsys, args, message):
+    code, _, err = run(capsys, "replay", str(recorded / "traj.h5"), *args, "-o", str(recorded / "x.h5"))
+    assert code == 2 and message in err
+
+
+def test_record_for_a_duration_without_button(tmp_path, capsys):
+    code, text, _ = run(capsys, "record", "--device", "emulated", "-o", str(tmp_path / "d.h5"),
+                        "--button", "0", "--duration", "0.4", "--gravity")
+    assert code == 0 and "stopped by duration" in text
+    assert load_demonstration(tmp_path / "d.h5").n_samples == 400
