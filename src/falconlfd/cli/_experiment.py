@@ -61,8 +61,9 @@ def paper(
         result = run_experiment(scenario, out, figures=plots,
                                 progress=lambda stage, f: bar.update(task, completed=f))
     table = Table(title=f"Paper experiment: {scenario.payload().describe()} (seed {seed})")
-    for col in ("controller", "RMS pos. err (mm)", "max pos. err (mm)", "RMS vel. err (mm/s)",
-                "mass settle (s)", "mass err end of phase (%)"):
+    table.add_column("controller", no_wrap=True)
+    for col in ("RMS pos. err (mm)", "max pos. err (mm)", "RMS vel. err (mm/s)", "mass settle (s)",
+                "mass err end of phase (%)"):
         table.add_column(col)
     for row in summary_rows(result):
         table.add_row(*row)
