@@ -106,7 +106,10 @@ class Trajectory:
         table.setflags(write=False)
         step = (t[-1] - t[0]) / (n - 1)
         uniform = bool(np.all(np.abs(dt - step) <= _UNIFORM_RTOL * step))
+        slope = np.ascontiguousarray(np.diff(table, axis=0))
+        slope.setflags(write=False)
         object.__setattr__(self, "_table", table)
+        object.__setattr__(self, "_slope", slope)
         object.__setattr__(self, "_t0", float(t[0]))
         object.__setattr__(self, "_t1", float(t[-1]))
         object.__setattr__(self, "_inv_step", 1.0 / step if uniform else math.nan)
@@ -175,8 +178,7 @@ class Trajectory:
         else:
             i = int(np.searchsorted(self.t, t, side="right")) - 1
             w = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
-        a = self._table[i]
-        r = a + w * (self._table[i + 1] - a)
+        r = self._table[i] + w * self._slope[i]
         return r[0:3], r[3:6], r[6:9]
 
     def sample(self, tq) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

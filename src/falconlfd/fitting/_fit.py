@@ -23,12 +23,15 @@ The pipeline (paper section II, demonstration mode):
    mean over the first 0.1 s; the tolerance is 2 % of ``idle_threshold``, 10 um by
    default, or three times the RMS excursion in that first 0.1 s, whichever is larger).
    The end is found the same way.
-5. **Rest to rest** (optional): over the ``margin`` of rest at each end the fit is
-   blended into the rest position with the quintic smoothstep
+5. **Rest to rest** (optional): over the outer half (:data:`BLEND_FRACTION`) of the
+   ``margin`` of rest at each end, the fit is blended into the mean rest position with
+   the quintic smoothstep
    :math:`\beta(s) = 10s^3 - 15s^4 + 6s^5`,
    :math:`x = x_r + \beta\,(f - x_r)`, so velocity and acceleration are exactly zero at
    both ends and the curve joins the fit with continuous position, velocity and
-   acceleration where the rest ends. The motion itself is untouched.
+   acceleration where the blend ends. The inner half of the rest and the motion itself
+   are untouched. (With less rest in the recording than that, or ``trim=False``, the
+   blend takes what there is, at least :data:`MIN_BLEND`.)
 6. **Joint space** by inverse kinematics and the Jacobian:
    :math:`\dot q = J \dot x` (paper eq. 1) and its derivative
    :math:`\ddot q = J \ddot x + \dot J \dot x`.
@@ -68,7 +71,7 @@ DEFAULT_MARGIN = 0.2
 #: Rest to rest blends over the outer half of the rest kept; the inner half is a guard
 #: between the blend and the (imperceptible) first moments of the motion.
 BLEND_FRACTION = 0.5
-#: Seconds at the start (end) of the fitted part whose mean fitted position is the rest.
+#: Seconds at the start (end) of the recording whose smoothed mean position is the rest.
 REST_PROBE = 0.1
 #: Output rate (Hz): the control rate.
 DEFAULT_RATE = 1000.0
@@ -107,10 +110,7 @@ def _blend_to_rest(t: np.ndarray, X: np.ndarray, V: np.ndarray, A: np.ndarray, w
         X[sel] = xr + b * d
         V[sel] = b1 * d + b * fd
         A[sel] = b2 * d + 2.0 * b1 * fd + b * fdd
-        X[np.flatnonzero(sel)[0 if side == 0 else -1]] = xr
-        rests.append(xr)
-    V[0] = V[-1] = 0.0
-    A[0] = A[-1] = 0.0
+        rests.append(xr)  # beta and its derivatives vanish at s = 0: exact rest at the end
     return rests
 
 
@@ -162,8 +162,8 @@ def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "aut
         Longest time between samples (s) that is bridged (default 0.05 s); a longer gap
         within the fitted part raises :class:`~falconlfd.fitting.GapError`.
     margin : float
-        Rest (s) kept before and after the motion; also the length of the rest-to-rest
-        blend.
+        Rest (s) kept before and after the motion (default 0.2 s); rest to rest blends
+        over its outer half.
 
     Returns
     -------
