@@ -8,8 +8,9 @@
   derivatives at the knots); both are scored on the same GCV function, and the fitted
   curves compared.
 * Accuracy on scripted demonstrations with known truth: RMS error of velocity and
-  acceleration, from the automatic fit, from the GCV fit and from plain finite
-  differences (``numpy.gradient`` of the same samples with their true times).
+  acceleration over the reach, from the automatic fit, from the GCV fit and from plain
+  finite differences (``numpy.gradient`` of the same samples with their true times),
+  and the automatic fit against the best fixed lambda (chosen knowing the truth).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration
 from falconlfd.fitting import _reinsch, fit_trajectory, gcv_score, smoothing_spline
 
 START, END = (0.005, -0.052, 0.108), (0.0, 0.05, 0.14)
+#: Fixed lambdas (s^3) scanned for the best error attainable knowing the truth.
+ORACLE_LAMBDAS = np.logspace(-8, -2, 25)
 
 
 def _scipy_lambda(t, Y, spl, c: int) -> float:
@@ -116,24 +119,30 @@ def run() -> list[Row]:
     # ---------------------------------------------------------------- accuracy vs truth
     cases = (("paper reach 1.5 s", 1.5, 2e-5), ("paper reach 6.5 s, 50 um tremor", 6.5, 5e-5))
     for label, T, tremor in cases:
-        evs, eas, gvs, gas, fvs, fas = [], [], [], [], [], []
+        evs, eas, gvs, gas, fvs, fas, ovs, oas = [], [], [], [], [], [], [], []
         for seed in range(3):
             r = MinimumJerkReach(START, END, T, t_start=0.5, tremor_amplitude=tremor, seed=seed)
             d, tr = scripted_demonstration(r, seed=100 + seed)
             ev, ea = _accuracy(r, d, tr, "auto")
             gv, ga = _accuracy(r, d, tr, "gcv")
             fv, fa = _finite_differences(r, d, tr)
+            scan = np.array([_accuracy(r, d, tr, f"lambda={lam}") for lam in ORACLE_LAMBDAS])
+            ovs.append(scan[:, 0].min())
+            oas.append(scan[:, 1].min())
             evs.append(ev)
             eas.append(ea)
             gvs.append(gv)
             gas.append(ga)
             fvs.append(fv)
             fas.append(fa)
-        ev, ea, gv, ga, fv, fa = (float(np.mean(v)) for v in (evs, eas, gvs, gas, fvs, fas))
+        ev, ea, gv, ga, fv, fa, ov, oa = (float(np.mean(v)) for v in (evs, eas, gvs, gas, fvs, fas, ovs, oas))
         rows.append(Row("fitting", f"velocity RMS error, auto fit ({label}, 3 seeds)", ev * 1e3, "mm/s",
                         f"finite differences {fv * 1e3:.2f} mm/s; GCV fit {gv * 1e3:.2f} mm/s",
                         "beat FD", f"{fv / ev:.0f}x better"))
         rows.append(Row("fitting", f"acceleration RMS error, auto fit ({label})", ea, "m/s^2",
                         f"finite differences {fa:.2f} m/s^2; GCV fit {ga:.3f} m/s^2",
                         "beat FD", f"{fa / ea:.0f}x better"))
+        rows.append(Row("fitting", f"auto fit error / best fixed lambda's, velocity ({label})", ev / ov, "",
+                        f"acceleration {ea / oa:.2f}; best of {len(ORACLE_LAMBDAS)} lambdas "
+                        f"(one for all axes, chosen knowing the truth)"))
     return rows
