@@ -116,3 +116,30 @@ def test_record_for_a_duration_without_button(tmp_path, capsys):
                         "--button", "0", "--duration", "0.4", "--gravity")
     assert code == 0 and "stopped by duration" in text
     assert load_demonstration(tmp_path / "d.h5").n_samples == 400
+
+
+def test_record_with_a_hand_from_a_file(recorded, capsys):
+    traj = load_trajectory(recorded / "traj.h5")
+    out = recorded / "again.h5"
+    code, text, _ = run(capsys, "record", "--device", "emulated", "-o", str(out), "--hand",
+                        str(recorded / "traj.h5"))
+    assert code == 0, text
+    demo = load_demonstration(out)
+    assert abs(demo.duration - (traj.duration + 1.0)) < 0.01  # 0.5 s lead and 0.5 s tail
+
+
+def test_usb_without_a_falcon_is_a_clear_error(recorded, capsys, monkeypatch):
+    import falconlfd.device.ftdi as F
+
+    monkeypatch.setattr(F, "load_backend", lambda: object())
+    monkeypatch.setattr(F, "_usb_devices", lambda backend: [])
+    code, _, err = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "usb", "--yes",
+                       "-o", str(recorded / "u.h5"))
+    assert code == 2 and "no Falcon (USB 0403:cb48) is visible" in err
+    assert not (recorded / "u.h5").exists()
+
+
+def test_missing_firmware_is_a_usage_error(recorded, capsys, tmp_path):
+    code, _, err = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated",
+                       "--firmware", str(tmp_path / "nope.bin"), "-o", str(recorded / "f.h5"))
+    assert code == 2 and "does not exist" in err

@@ -268,3 +268,37 @@ def test_record_wait_timeout_and_limit():
     assert out.stop_reason == "wait_timeout" and out.samples == 0
     out = run_record(dev, ListRecorder(), start_button=None, limit=0.2)
     assert out.stop_reason == "limit" and out.samples == 200
+
+
+def test_record_fit_replay_through_the_api(tmp_path):
+    from falconlfd.fitting import fit_trajectory
+    from falconlfd.storage import DemonstrationRecorder, load_demonstration
+
+    dev, hand, _ = session_device()
+    out = run_record(dev, DemonstrationRecorder(tmp_path / "demo.h5", {"device": dev.name}))
+    demo = load_demonstration(tmp_path / "demo.h5")
+    assert demo.n_samples == out.samples
+    traj = fit_trajectory(demo, rest_to_rest=True)
+    dev2 = emulated_falcon(seed=1)
+    log = run_replay(dev2, make_controller("adaptive"), traj, approach=0.5)
+    rows = log.phase == PHASE_TRAJECTORY
+    # the replay follows the hand's path (through quantisation, fit and control)
+    x_hand = np.array([hand(t) for t in np.linspace(0.7, 1.3, 5)])
+    dist = np.min(np.linalg.norm(log.truth_x[rows][:, None, :] - x_hand[None], axis=2), axis=0)
+    assert dist.max() < 2e-3
+    assert dev2.link.commands[-1].zero
+
+
+def test_interrupted_recording_keeps_its_file(tmp_path):
+    from falconlfd.storage import DemonstrationRecorder, load_demonstration
+
+    dev, _, _ = session_device()
+    rec = DemonstrationRecorder(tmp_path / "demo.h5")
+
+    def cb(log, k):
+        if rec.n_samples == 250:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_record(dev, rec, on_cycle=cb)
+    assert load_demonstration(tmp_path / "demo.h5").n_samples == 250

@@ -352,6 +352,8 @@ def replay(
     except PlantError as exc:  # a safety stop or a device failure: keep what was logged
         error = exc
         log = getattr(exc, "run_log", None)
+        if log is None or log.n == 0 or isinstance(exc, InputError):
+            raise  # it failed before the first cycle (no firmware, no device, ...): exit 2
     finally:
         line.done()
         plant.close()

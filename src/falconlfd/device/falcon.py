@@ -122,7 +122,7 @@ class FalconDevice:
     """
 
     def __init__(self, link: Transport, *, firmware=None, realtime: bool = True,
-                 reply_timeout: float = 0.02, retries: int = 2, homing: str = "guide",
+                 reply_timeout: float = 0.01, retries: int = 2, homing: str = "guide",
                  homing_timeout: float = 60.0, notify: Callable[[str], None] | None = None,
                  truth: Callable[[], dict] | None = None, dt: float = 0.001, name: str | None = None) -> None:
         if homing not in ("guide", "require", "skip"):
@@ -168,7 +168,11 @@ class FalconDevice:
         return self._exchange(forces, leds & LED_MASK)
 
     def write_zero(self, leds: int = 0) -> None:
-        """Command zero torque now (one exchange; the reply keeps the stream in step)."""
+        """Command zero torque now (one exchange; the reply keeps the stream in step).
+
+        A no-op before the device was opened: nothing was ever commanded."""
+        if not self._opened or self._closed:
+            return
         self._exchange((0, 0, 0), leds & LED_MASK)
 
     def close(self) -> None:
