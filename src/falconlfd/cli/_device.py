@@ -214,7 +214,7 @@ def record(
     keyboard = sys.stdin.isatty()
     start, stop = _keyboard_events(keyboard)
     limits = SafetyLimits(workspace_margin=None, speed=None, estop_buttons=0,
-                          watchdog=0.02 if gravity else None)
+                          watchdog=0.02 if gravity else None, heartbeat=gravity and kind == "usb")
     meta = {"device": plant.name, "controller": "gravity" if gravity else "zero torque"}
     if kind == "emulated":
         meta["emulated"] = True
@@ -334,7 +334,9 @@ def replay(
     plant, sim, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
                                     payload=schedule)
     ctrl = make_controller(controller.value)
-    limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop)
+    # on the real Falcon a heartbeat thread also stops the motors if the loop itself hangs
+    limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop,
+                          heartbeat=kind == "usb")
     line = StatusLine(status)
 
     def on_cycle(log, k: int) -> None:
