@@ -143,3 +143,16 @@ def test_missing_firmware_is_a_usage_error(recorded, capsys, tmp_path):
     code, _, err = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated",
                        "--firmware", str(tmp_path / "nope.bin"), "-o", str(recorded / "f.h5"))
     assert code == 2 and "does not exist" in err
+
+
+def test_record_with_a_hand_from_a_demonstration(recorded, capsys):
+    src = load_demonstration(recorded / "demo.h5")
+    out = recorded / "copy.h5"
+    code, text, _ = run(capsys, "record", "--device", "emulated", "-o", str(out), "--hand",
+                        str(recorded / "demo.h5"))
+    assert code == 0, text
+    copy = load_demonstration(out)
+    assert abs(copy.duration - (src.duration + 1.0)) < 0.01
+    # the copy passes through the same places (within an encoder tick or two)
+    far = np.max(np.min(np.linalg.norm(copy.x[:, None, :] - src.x[None, ::50, :], axis=2), axis=0))
+    assert far < 2e-4

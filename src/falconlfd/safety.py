@@ -228,6 +228,7 @@ class SafePlant:
             self._write_zero_quietly()
             raise
         self._check_reading(r)
+        self._running = True
         return r
 
     def close(self) -> None:

@@ -180,7 +180,8 @@ def record(
     serial: Annotated[str | None, typer.Option(help="USB serial of the Falcon (several attached).")] = None,
     firmware: Annotated[pathlib.Path | None, typer.Option(help=_FIRMWARE_HELP)] = None,
     hand: Annotated[pathlib.Path | None, typer.Option(
-        help="emulated: the scripted hand follows this trajectory file (default: the scripted reach).")]
+        help="emulated: the scripted hand follows this trajectory or demonstration file "
+             "(default: the scripted reach).")]
     = None,
     reach_duration: Annotated[float, typer.Option(help="emulated: duration of the scripted reach (s).",
                                                   min=0.1)] = 6.0,

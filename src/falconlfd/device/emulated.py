@@ -529,17 +529,27 @@ def scripted_session(*, start=PAPER_REACH[0], end=PAPER_REACH[1], duration: floa
 
 
 def hand_from_file(path) -> tuple[Callable, float]:
-    """A hand that follows the positions of a stored trajectory: ``(hand(t), duration)``.
+    """A hand that follows the positions stored in a file: ``(hand(t), duration)``.
 
-    ``hand(t)`` is the trajectory's position at ``t`` seconds after its first sample,
-    holding the end points outside it.
+    The file is a trajectory (its positions) or a demonstration (its forward-kinematics
+    positions, linearly interpolated). ``hand(t)`` is the position ``t`` seconds after the
+    first sample, holding the end points outside the recording.
     """
-    from ..storage import load_trajectory
+    from ..storage import file_kind, load_demonstration, load_trajectory
 
-    traj = load_trajectory(path)
-    t0 = float(traj.t[0])
+    if file_kind(path) == "trajectory":
+        traj = load_trajectory(path)
+        t0 = float(traj.t[0])
+
+        def hand(t: float) -> np.ndarray:
+            return traj.reference(t0 + t)[0]
+
+        return hand, float(traj.duration)
+    demo = load_demonstration(path)
+    ts = np.asarray(demo.t, dtype=float) - float(demo.t[0])
+    xs = np.asarray(demo.x, dtype=float)
 
     def hand(t: float) -> np.ndarray:
-        return traj.reference(t0 + t)[0]
+        return np.array([np.interp(t, ts, xs[:, j]) for j in range(3)])
 
-    return hand, float(traj.duration)
+    return hand, float(ts[-1])
