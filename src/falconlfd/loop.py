@@ -45,7 +45,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -523,8 +523,6 @@ class _Run:
     plant: Any
     log: RunLog
     stop_reason: str = "completed"
-    error: BaseException | None = None
-    extra: dict = field(default_factory=dict)
 
     def finish(self, exc: BaseException | None) -> None:
         zero_err = _write_zero(self.plant)
@@ -772,6 +770,11 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
             x_hold = fk(r.ticks)  # the reference a record controller is handed (it ignores it)
             if ctrl is not None:
                 ctrl.reset(r)
+            if plant.realtime:  # warm-up outside the schedule (see run_replay)
+                if ctrl is not None:
+                    ctrl.step(r, x_hold, zero, zero)
+                    ctrl.reset(r)
+                _log_reading(log, 0, r)
             recording = False
             prev_buttons = r.buttons
             t_rec0 = 0.0
