@@ -156,3 +156,24 @@ def test_record_with_a_hand_from_a_demonstration(recorded, capsys):
     # the copy passes through the same places (within an encoder tick or two)
     far = np.max(np.min(np.linalg.norm(copy.x[:, None, :] - src.x[None, ::50, :], axis=2), axis=0))
     assert far < 2e-4
+
+
+def test_status_line(capsys):
+    from falconlfd.cli._device import StatusLine
+    from falconlfd.control import make_controller
+    from falconlfd.loop import run_replay
+    from falconlfd.sim import FalconSimulator
+
+    traj_x = np.array([[0.0, 0.0, 0.11]] * 400)
+    from falconlfd import kinematics as kin
+    from falconlfd.trajectory import Trajectory
+
+    q = kin.inverse_kinematics(traj_x)
+    z = np.zeros_like(traj_x)
+    traj = Trajectory(t=np.arange(400) * 0.001, x=traj_x, xd=z, xdd=z, q=q, qd=z, qdd=z)
+    line = StatusLine(enabled=True)
+    run_replay(FalconSimulator(seed=0), make_controller("adaptive"), traj, on_cycle=line)
+    line.done()
+    err = capsys.readouterr().err
+    assert err.count("\r") == 3  # every 100 cycles
+    assert "Hz" in err and "overruns 0" in err and "gamma_hat" in err and "x (" in err
