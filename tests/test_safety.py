@@ -235,3 +235,21 @@ def test_latch_needs_an_explicit_rearm():
     safe.reset()
     safe.step(np.array([100.0, 0.0, 0.0]))
     assert not dev.link.commands[-1].zero
+
+
+def test_sigterm_takes_the_zero_torque_exit():
+    import os
+    import signal
+
+    dev = device()
+    before = signal.getsignal(signal.SIGTERM)
+
+    def kill(log, k):
+        if k == 30:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+        run_replay(dev, Constant([120.0, 120.0, 120.0]), line(HOME, HOME), safety=SafetyLimits(),
+                   on_cycle=kill)
+    assert_zero_after_stop(dev.link, max_tail=1)
+    assert signal.getsignal(signal.SIGTERM) is before  # restored after the run

@@ -4,7 +4,8 @@ Only the loop owns time. :func:`run_replay` follows a trajectory with a controll
 smooth approach from wherever the grip is); :func:`run_record` lets a helper move the grip
 (zero torque or gravity compensation) and feeds every sample to a recorder. Both log every
 cycle into a :class:`RunLog` and write zero torque on every exit path: normal end,
-exception, safety stop, ``KeyboardInterrupt``.
+exception, safety stop, ``KeyboardInterrupt`` (and SIGTERM or SIGHUP, which a run turns
+into ``KeyboardInterrupt`` while it lasts, when it runs in the main thread).
 
 Timing. For a plant in virtual time (``plant.realtime`` False, the simulator) the loop runs
 as fast as it computes. For a device it holds the period with a *sleep-then-spin*
@@ -42,6 +43,7 @@ import ctypes.util
 import gc
 import math
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -386,6 +388,29 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict) -> Iterat
             gc.enable()
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt(meta: dict) -> Iterator[None]:
+    """While a run lasts, SIGTERM and SIGHUP raise ``KeyboardInterrupt`` in the loop, so
+    ``kill`` or a closed terminal also take the zero-torque exit path (main thread only)."""
+    installed = {}
+    if threading.current_thread() is threading.main_thread():
+        def interrupt(signum, frame):
+            raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+        for sig in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)):
+            if sig is None:
+                continue
+            with contextlib.suppress(ValueError, OSError):
+                installed[sig] = signal.signal(sig, interrupt)
+    meta["signals_handled"] = ",".join(signal.Signals(s).name for s in installed) or "none"
+    try:
+        yield
+    finally:
+        for sig, old in installed.items():
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, old)
+
+
 class _Pacer:
     """Holds the period: ``wait()`` returns at the next deadline (real time) or at once."""
 
@@ -616,7 +641,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     pacer = _Pacer(dt, plant.realtime, spin)
     realtime = bool(plant.realtime)
     exc_out: BaseException | None = None
-    with _realtime_context(plant.realtime, realtime_priority, log.meta):
+    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
         try:
             r = plant.reset()
             _check_homed(r, plant)
@@ -763,7 +788,7 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     exc_out: BaseException | None = None
     samples = 0
     demo = None
-    with _realtime_context(plant.realtime, realtime_priority, log.meta):
+    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
         try:
             r = plant.reset()
             _check_homed(r, plant)
