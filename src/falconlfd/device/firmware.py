@@ -210,16 +210,15 @@ def upload_firmware(link: Transport, image: bytes, *, attempts: int = 3, probe_r
     """
     if not image:
         raise FirmwareImageError("the firmware image is empty")
-    last: Exception | None = None
-    for _ in range(max(1, int(attempts))):
+    attempts = max(1, int(attempts))
+    for attempt in range(1, attempts + 1):
         try:
             _handshake(link, probe_retries, timeout)
             _stream(link, image, timeout, progress)
         except (HandshakeError, FirmwareUploadError) as exc:
-            last = exc
+            if attempt == attempts:
+                exc.add_note(f"gave up after {attempts} upload attempts")
+                raise
             continue
         set_normal_mode(link)
         return
-    assert last is not None
-    last.add_note(f"gave up after {attempts} upload attempts")
-    raise last
