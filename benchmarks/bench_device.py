@@ -8,6 +8,7 @@ holding its period with ``time.sleep`` alone (no spin).
 
 from __future__ import annotations
 
+import resource
 import struct
 
 import numpy as np
@@ -99,7 +100,9 @@ def run() -> list[Row]:
 
     base = _realtime_run(2.0, spin=0.0)
     b = base.period_stats()
+    ru0 = resource.getrusage(resource.RUSAGE_SELF)
     log = _realtime_run(10.0, spin=0.0004)
+    ru1 = resource.getrusage(resource.RUSAGE_SELF)
     st = log.period_stats()
     sched = ("SCHED_FIFO" if log.meta.get("sched_fifo") else "SCHED_OTHER") + \
         (", gc off" if log.meta.get("gc_disabled") else "")
@@ -114,6 +117,8 @@ def run() -> list[Row]:
                     verdict(st["missed"], 0.0)))
     rows.append(Row("device", "  cycle work p50 (controller, exchange, log)", st["compute_p50"] * 1e6, "us",
                     f"p99 {st['compute_p99'] * 1e6:.0f} us, max {st['compute_max'] * 1e6:.0f} us"))
+    rows.append(Row("device", "  involuntary context switches during the 10 s run",
+                    ru1.ru_nivcsw - ru0.ru_nivcsw, "", "preemptions (0 expected under SCHED_FIFO)"))
     return rows
 
 
