@@ -15,28 +15,18 @@ import numpy as np
 
 from _harness import Row, per_call, verdict
 from falconlfd import dynamics as dyn
-from falconlfd import kinematics as kin
 from falconlfd.control import make_controller
 from falconlfd.device import emulated_falcon
 from falconlfd.device.falcon import FalconDevice
 from falconlfd.device.protocol import decode_status, encode_command, encode_status
 from falconlfd.loop import run_replay
 from falconlfd.safety import SafetyLimits
-from falconlfd.trajectory import Trajectory
+from falconlfd.trajectory import Trajectory, minimum_jerk_trajectory
 from falconlfd.units import model_to_firmware
 
 
 def _line(p0, p1, T, dt=0.001) -> Trajectory:
-    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
-    t = np.arange(0.0, T + dt / 2, dt)
-    s = t / T
-    a = s**3 * (10 - 15 * s + 6 * s * s)
-    b = 30 * s**2 * (1 - s) ** 2 / T
-    c = 60 * s * (1 - s) * (1 - 2 * s) / T**2
-    d = p1 - p0
-    x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
-    q = kin.inverse_kinematics(x)
-    return Trajectory(t=t, x=x, xd=xd, xdd=xdd, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q))
+    return minimum_jerk_trajectory(p0, p1, T, rate=1.0 / dt)
 
 
 class _Echo:

@@ -26,7 +26,7 @@ from falconlfd.loop import (
     run_replay,
 )
 from falconlfd.sim import FalconSimulator
-from falconlfd.trajectory import Trajectory
+from falconlfd.trajectory import Trajectory, minimum_jerk_trajectory
 
 HOME = np.array([0.0, 0.0, 0.11])
 A = np.array([0.005, -0.03, 0.11])
@@ -34,16 +34,7 @@ B = np.array([0.0, 0.02, 0.13])
 
 
 def line(p0, p1, T=0.6, dt=0.001, t0=0.0) -> Trajectory:
-    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
-    t = np.arange(0.0, T + dt / 2, dt)
-    s = t / T
-    a = s**3 * (10 - 15 * s + 6 * s * s)
-    b = 30 * s**2 * (1 - s) ** 2 / T
-    c = 60 * s * (1 - s) * (1 - 2 * s) / T**2
-    d = p1 - p0
-    x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
-    q = kin.inverse_kinematics(x)
-    return Trajectory(t=t + t0, x=x, xd=xd, xdd=xdd, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q))
+    return minimum_jerk_trajectory(p0, p1, T, rate=1.0 / dt, t0=t0)
 
 
 class ListRecorder:

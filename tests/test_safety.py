@@ -8,14 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from falconlfd import kinematics as kin
 from falconlfd.control import make_controller
 from falconlfd.device import DeviceDisconnectedError, LinkStalledError, emulated_falcon
 from falconlfd.errors import InputError
 from falconlfd.loop import run_replay
 from falconlfd.plant import PlantError, check_plant
 from falconlfd.safety import SafePlant, SafetyLimits, SafetyStop
-from falconlfd.trajectory import Trajectory
+from falconlfd.trajectory import Trajectory, minimum_jerk_trajectory
 from falconlfd.units import FIRMWARE_SIGN
 
 HOME = np.array([0.0, 0.0, 0.11])
@@ -23,16 +22,7 @@ HOME = np.array([0.0, 0.0, 0.11])
 
 def line(p0, p1, T=0.6, dt=0.001) -> Trajectory:
     """A minimum-jerk trajectory from p0 to p1 (no fitting involved)."""
-    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
-    t = np.arange(0.0, T + dt / 2, dt)
-    s = t / T
-    a = s**3 * (10 - 15 * s + 6 * s * s)
-    b = 30 * s**2 * (1 - s) ** 2 / T
-    c = 60 * s * (1 - s) * (1 - 2 * s) / T**2
-    d = p1 - p0
-    x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
-    q = kin.inverse_kinematics(x)
-    return Trajectory(t=t, x=x, xd=xd, xdd=xdd, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q))
+    return minimum_jerk_trajectory(p0, p1, T, rate=1.0 / dt)
 
 
 class Constant:

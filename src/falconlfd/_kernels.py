@@ -181,11 +181,8 @@ def jdot(x, y, z, xd, yd, zd, J, Jd):
 
 
 @jit
-def solve3(A, b0, b1, b2, out):
-    """Solve ``A x = b`` for a 3x3 ``A`` by Cramer's rule into ``out``; False if singular."""
-    a, b, c = A[0, 0], A[0, 1], A[0, 2]
-    d, e, f = A[1, 0], A[1, 1], A[1, 2]
-    g, h, i = A[2, 0], A[2, 1], A[2, 2]
+def _cramer(a, b, c, d, e, f, g, h, i, b0, b1, b2, out):
+    """Solve [[a, b, c], [d, e, f], [g, h, i]] x = (b0, b1, b2) by Cramer's rule into ``out``."""
     A0 = e * i - f * h
     A1 = f * g - d * i
     A2 = d * h - e * g
@@ -200,22 +197,17 @@ def solve3(A, b0, b1, b2, out):
 
 
 @jit
+def solve3(A, b0, b1, b2, out):
+    """Solve ``A x = b`` for a 3x3 ``A`` into ``out``; False if singular."""
+    return _cramer(A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2], A[2, 0], A[2, 1], A[2, 2],
+                   b0, b1, b2, out)
+
+
+@jit
 def solve3T(A, b0, b1, b2, out):
     """Solve ``A^T x = b`` (the torque map tau = J^-T F) into ``out``; False if singular."""
-    a, d, g = A[0, 0], A[0, 1], A[0, 2]
-    b, e, h = A[1, 0], A[1, 1], A[1, 2]
-    c, f, i = A[2, 0], A[2, 1], A[2, 2]
-    A0 = e * i - f * h
-    A1 = f * g - d * i
-    A2 = d * h - e * g
-    det = a * A0 + b * A1 + c * A2
-    if det == 0.0 or det != det:
-        return False
-    inv = 1.0 / det
-    out[0] = (A0 * b0 + (c * h - b * i) * b1 + (b * f - c * e) * b2) * inv
-    out[1] = (A1 * b0 + (a * i - c * g) * b1 + (c * d - a * f) * b2) * inv
-    out[2] = (A2 * b0 + (b * g - a * h) * b1 + (a * e - b * d) * b2) * inv
-    return True
+    return _cramer(A[0, 0], A[1, 0], A[2, 0], A[0, 1], A[1, 1], A[2, 1], A[0, 2], A[1, 2], A[2, 2],
+                   b0, b1, b2, out)
 
 
 @jit

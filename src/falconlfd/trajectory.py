@@ -30,7 +30,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Trajectory", "MIN_TRAJECTORY_SAMPLES"]
+__all__ = ["MIN_TRAJECTORY_SAMPLES", "Trajectory", "minimum_jerk_trajectory"]
 
 #: Fewest samples a trajectory may hold.
 MIN_TRAJECTORY_SAMPLES = 2
@@ -196,3 +196,37 @@ class Trajectory:
     def __repr__(self) -> str:
         return (f"Trajectory(N={self.n_samples}, duration={self.duration:.3f} s, "
                 f"rate={self.rate:.6g} Hz)")
+
+
+def minimum_jerk_trajectory(start, end, duration: float, *, rate: float = 1000.0,
+                            t0: float = 0.0) -> Trajectory:
+    """A rest-to-rest minimum-jerk straight line from ``start`` to ``end`` (no fitting).
+
+    Position :math:`x(s) = x_0 + (10 s^3 - 15 s^4 + 6 s^5)(x_1 - x_0)`, ``s = (t - t0) /
+    duration``, sampled at ``rate``; the joint-space columns follow from the kinematics
+    (``qd = J xd``, ``qdd = J xdd + J_dot xd``). For tests, benchmarks and scripted moves.
+
+    Raises
+    ------
+    InputError
+        For a non-positive duration or rate; UnreachableError if the line leaves the reach.
+    """
+    from .kinematics import inverse_kinematics_and_jacobian, jacobian_derivative
+
+    if not (duration > 0 and math.isfinite(duration)) or not (rate > 0 and math.isfinite(rate)):
+        raise InputError(f"duration and rate must be positive, got duration={duration!r}, rate={rate!r}")
+    p0 = np.asarray(start, dtype=float)
+    p1 = np.asarray(end, dtype=float)
+    dt = 1.0 / rate
+    t = np.arange(0.0, duration + dt / 2, dt)
+    s = t / duration
+    a = s**3 * (10 - 15 * s + 6 * s * s)
+    b = 30 * s**2 * (1 - s) ** 2 / duration
+    c = 60 * s * (1 - s) * (1 - 2 * s) / duration**2
+    d = p1 - p0
+    x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
+    q, J = inverse_kinematics_and_jacobian(x)
+    qd = np.einsum("nij,nj->ni", J, xd)
+    qdd = np.einsum("nij,nj->ni", J, xdd) + np.einsum("nij,nj->ni", jacobian_derivative(x, xd), xd)
+    return Trajectory(t=t + t0, x=x, xd=xd, xdd=xdd, q=q, qd=qd, qdd=qdd,
+                      meta={"source": "minimum_jerk_trajectory", "duration": float(duration)})

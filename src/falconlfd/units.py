@@ -18,6 +18,8 @@ the sign convention of the firmware:
 
 from __future__ import annotations
 
+from math import isfinite
+
 import numpy as np
 
 __all__ = [
@@ -66,13 +68,13 @@ def model_to_firmware(tau, sign: int = FIRMWARE_SIGN, limit: int = FIRMWARE_LIMI
     """Model torques (counts) to the three integer firmware commands, clamped to ``limit``.
 
     Clamping happens here, before packing, because a 16-bit wrap-around would reverse the
-    force (FALCON.md section 9).
+    force (FALCON.md section 9). A NaN or infinite command raises ``ValueError``: it never
+    reaches a motor.
     """
-    out = []
-    for t in tau:
-        t = float(t)
-        if t != t:  # NaN never reaches a motor
-            raise ValueError("torque command is NaN")
-        v = int(round(sign * t))
-        out.append(max(-limit, min(limit, v)))
-    return out[0], out[1], out[2]
+    t0, t1, t2 = float(tau[0]), float(tau[1]), float(tau[2])
+    if not (isfinite(t0) and isfinite(t1) and isfinite(t2)):
+        raise ValueError(f"torque command is not finite: ({t0}, {t1}, {t2})")
+    c0, c1, c2 = round(sign * t0), round(sign * t1), round(sign * t2)
+    return (limit if c0 > limit else -limit if c0 < -limit else c0,
+            limit if c1 > limit else -limit if c1 < -limit else c1,
+            limit if c2 > limit else -limit if c2 < -limit else c2)
