@@ -13,23 +13,35 @@ from _harness import Row, once, per_call, verdict
 from falconlfd.control import make_controller
 from falconlfd.experiment import Scenario, run_experiment
 from falconlfd.sim import FalconSimulator
+from falconlfd.trajectory import minimum_jerk_trajectory
 
 
 def _stepper(name: str):
-    sim = FalconSimulator()
-    p = np.array([0.005, -0.052, 0.108])
-    r = sim.reset(p)
+    """A step function replaying, in order, the readings of a real replay in the simulator
+    (a 5 s reach): the estimator and FK see consecutive, moving samples as in the loop."""
+    traj = minimum_jerk_trajectory([0.005, -0.052, 0.108], [0.0, 0.05, 0.14], 5.0)
+    sim = FalconSimulator(start=traj.start)
+    r = sim.reset()
     c = make_controller(name)
     c.reset(r)
-    z = np.zeros(3)
-    moving = [sim.step(c.step(r, p, z, z)) for _ in range(50)]  # settle the estimator
-    readings = moving * 20
-    it = iter(range(10**9))
+    seq = []
+    for _ in range(5000):
+        ref = traj.reference(r.t)
+        seq.append((r, ref))
+        r = sim.step(c.step(r, *ref))
+    fresh = make_controller(name)
+    state = {"k": 0}
 
     def step():
-        k = next(it)
-        return c.step(readings[k % len(readings)], p, z, z)
+        k = state["k"]
+        if k == len(seq):
+            fresh.reset(seq[0][0])
+            k = 0
+        r, ref = seq[k]
+        state["k"] = k + 1
+        return fresh.step(r, *ref)
 
+    fresh.reset(seq[0][0])
     return step, sim
 
 
@@ -37,11 +49,11 @@ def run() -> list[Row]:
     rows: list[Row] = []
     us = 1e6
     step, sim = _stepper("adaptive")
-    t_ad = per_call(step, number=5000)
+    t_ad = per_call(step, number=4999)
     step_ct, _ = _stepper("computed_torque")
-    t_ct = per_call(step_ct, number=5000)
+    t_ct = per_call(step_ct, number=4999)
     step_pd, _ = _stepper("pd")
-    t_pd = per_call(step_pd, number=5000)
+    t_pd = per_call(step_pd, number=4999)
     rows.append(Row("control", "adaptive control step (ticks in, torque out, gamma updated)", t_ad * us,
                     "us/step", f"computed torque {t_ct * us:.1f} us; PD {t_pd * us:.1f} us", "<= 25 us",
                     verdict(t_ad * us, 25)))

@@ -21,7 +21,7 @@ def run() -> list[Row]:
     xd, yd, zd = (float(c) for c in v)
     q0, q1, q2 = (float(c) for c in q)
     nx, ny, nz = (float(c) for c in near)
-    tag = "compiled (numba)" if K.JIT else "plain Python (numba absent)"
+    tag = "compiled, numba" if K.JIT else "plain Python, numba absent"
 
     ik = per_call(lambda: K.ik_jac(x, y, z, qo, J))
     jd = per_call(lambda: K.jdot(x, y, z, xd, yd, zd, J, Jd))
@@ -37,7 +37,7 @@ def run() -> list[Row]:
         py["fk"] = per_call(lambda: K.fk.py_func(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J), number=100)
     us = 1e6
     plain = f"; plain Python {py['ik'] * us:.1f} us" if py else ""
-    rows.append(Row("model", f"IK + J, loop kernel [{tag}]", ik * us, "us/call",
+    rows.append(Row("model", f"IK + J, loop kernel ({tag})", ik * us, "us/call",
                     f"numpy API {np_ik * us:.1f} us{plain}"))
     rows.append(Row("model", "J_dot, loop kernel", jd * us, "us/call", f"numpy API {np_jd * us:.1f} us"))
     rows.append(Row("model", f"warm FK 0.1 mm -> 1e-9 m ({it} it., err {err:.0e} m)", fk * us, "us/call",
@@ -46,7 +46,11 @@ def run() -> list[Row]:
     total = (ik + jd + fk) * us
     rows.append(Row("model", "sum IK + J + J_dot + warm FK", total, "us", "", "<= 20 us", verdict(total, 20)))
     cm = per_call(lambda: dyn.cartesian_model(p, v), number=300)
-    rows.append(Row("model", "full Cartesian model M_x,S_x,D_x,G_x (numpy API)", cm * us, "us/call"))
+    P_vec = dyn.params_vector(dyn.PAPER_PARAMETERS)
+    M, S, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    cmk = per_call(lambda: K.cartesian_model(p, v, P_vec, 486.0, M, S, D, G))
+    rows.append(Row("model", "full Cartesian model M_x, S_x, D_x, G_x, loop kernel", cmk * us, "us/call",
+                    f"numpy API {cm * us:.1f} us"))
 
     P = np.random.default_rng(0).uniform([-0.03, -0.03, 0.09], [0.03, 0.03, 0.14], (100_000, 3))
     batch = per_call(lambda: kin.inverse_kinematics_and_jacobian(P), number=3, repeat=5)

@@ -139,3 +139,19 @@ def test_bad_arguments():
         dyn.cartesian_model(np.zeros((2, 3)) + 0.11, z)
     with pytest.raises(ValueError, match="out of the Falcon's reach"):
         dyn.cartesian_acceleration([0, 0, 0.3], z, z)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_cartesian_model_kernel_matches_numpy(points, compiled):
+    from falconlfd import _kernels
+
+    kern = _kernels.cartesian_model if compiled or not _kernels.JIT else _kernels.cartesian_model.py_func
+    rng = np.random.default_rng(8)
+    M, S, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    for p in points[:100]:
+        v = rng.normal(scale=0.1, size=3)
+        assert kern(p, v, dyn.params_vector(P), 700.0, M, S, D, G)
+        ref = dyn.cartesian_model(p, v, P.with_mass(700.0))
+        for got, want in zip((M, S, D, G), ref, strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-8)
+    assert not kern(np.array([0.0, 0.0, 0.3]), v, dyn.params_vector(P), 700.0, M, S, D, G)

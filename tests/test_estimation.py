@@ -56,12 +56,11 @@ def test_compiled_and_plain_python_agree():
     qm, _ = quantised_motion(t)
     a = (np.zeros(25), np.zeros((25, 3)), np.zeros(3))
     b = (np.zeros(25), np.zeros((25, 3)), np.zeros(3))
-    na = ha = nb = hb = 0
-    ha = hb = -1
+    na = nb = 0
     for ti, qi in zip(t, qm, strict=True):
         q = np.array([qi, qi, qi])
-        na, ha = foaw_update(a[0], a[1], na, ha, ti, q, 1.0 * TICK, a[2])
-        nb, hb = foaw_update.py_func(b[0], b[1], nb, hb, ti, q, 1.0 * TICK, b[2])
+        na = foaw_update(a[0], a[1], na, ti, q, 1.0 * TICK, a[2])
+        nb = foaw_update.py_func(b[0], b[1], nb, ti, q, 1.0 * TICK, b[2])
         np.testing.assert_allclose(a[2], b[2], rtol=1e-12, atol=1e-12)
 
 

@@ -271,3 +271,34 @@ def ik_jac_batch(P, Q, JJ):
         if not ik_jac(P[n, 0], P[n, 1], P[n, 2], Q[n], JJ[n]):
             bad += 1
     return bad
+
+
+@jit
+def cartesian_model(x, v, P, m, M, S, D, G):
+    """The Cartesian model's terms (paper eq. 5) at (x, v) into M, S (3, 3), D, G (3,).
+
+    ``P`` is :func:`falconlfd.dynamics.params_vector` and ``m`` the effector mass to use.
+    Friction uses the exact sign of the joint rates. False out of reach.
+    """
+    q = np.empty(3)
+    J = np.empty((3, 3))
+    Jd = np.empty((3, 3))
+    if not ik_jac_jdot(x[0], x[1], x[2], v[0], v[1], v[2], q, J, Jd):
+        return False
+    c_m, c_I, c_d, c_s = P[0], P[1], P[2], P[3]
+    b = np.empty(3)
+    sg = np.empty(3)
+    for i in range(3):
+        b[i] = P[6 + i] * math.sin(q[i] + P[9])
+        w = J[i, 0] * v[0] + J[i, 1] * v[1] + J[i, 2] * v[2]
+        sg[i] = 1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0)
+    for i in range(3):
+        for j in range(3):
+            jtj = J[0, i] * J[0, j] + J[1, i] * J[1, j] + J[2, i] * J[2, j]
+            M[i, j] = c_I * jtj
+            S[i, j] = c_I * (J[0, i] * Jd[0, j] + J[1, i] * Jd[1, j] + J[2, i] * Jd[2, j]) + c_d * jtj
+        M[i, i] += m
+        D[i] = c_s * (J[0, i] * sg[0] + J[1, i] * sg[1] + J[2, i] * sg[2])
+        G[i] = c_m * (J[0, i] * b[0] + J[1, i] * b[1] + J[2, i] * b[2])
+    G[1] += m * P[5]
+    return True

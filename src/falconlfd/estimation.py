@@ -36,36 +36,41 @@ ESTIMATORS = ("foaw", "difference", "exact")
 
 
 @K.jit
-def foaw_update(buf_t, buf_q, n_filled, head, t, q, d, out):
-    """Push sample (t, q) into the ring buffers and write the FOAW velocity into ``out``.
+def foaw_update(buf_t, buf_q, n_filled, t, q, d, out):
+    """Push sample (t, q) into the history and write the FOAW velocity into ``out``.
 
-    ``buf_t`` (N,) and ``buf_q`` (N, 3) are ring buffers, ``head`` the slot of the newest
-    sample after the push. Returns the new (n_filled, head).
+    ``buf_t`` (N,) and ``buf_q`` (N, 3) hold the history newest first (index 0), times
+    stored relative to nothing in particular; ``n_filled`` is how many entries are valid.
+    Returns the new ``n_filled``. The least-squares sums grow one sample at a time, so
+    each window costs one pass of the residual check.
     """
     N = buf_t.shape[0]
-    head = (head + 1) % N
-    buf_t[head] = t
-    for j in range(3):
-        buf_q[head, j] = q[j]
+    for i in range(N - 1, 0, -1):
+        buf_t[i] = buf_t[i - 1]
+        buf_q[i, 0] = buf_q[i - 1, 0]
+        buf_q[i, 1] = buf_q[i - 1, 1]
+        buf_q[i, 2] = buf_q[i - 1, 2]
+    buf_t[0] = t
+    buf_q[0, 0] = q[0]
+    buf_q[0, 1] = q[1]
+    buf_q[0, 2] = q[2]
     if n_filled < N:
         n_filled += 1
     for j in range(3):
         best = 0.0
-        # window of n + 1 samples: newest (index 0) back to index n
+        q0 = buf_q[0, j]
+        # sums over the window (times relative to the newest sample, values relative to it)
+        st = 0.0
+        sq = 0.0
+        stt = 0.0
+        stq = 0.0
         for n in range(1, n_filled):
-            # least-squares line through the n + 1 newest samples (time relative to newest)
-            st = 0.0
-            sq = 0.0
-            stt = 0.0
-            stq = 0.0
-            for i in range(n + 1):
-                k = (head - i) % N
-                ti = buf_t[k] - t
-                qi = buf_q[k, j]
-                st += ti
-                sq += qi
-                stt += ti * ti
-                stq += ti * qi
+            ti = buf_t[n] - t
+            qi = buf_q[n, j] - q0
+            st += ti
+            sq += qi
+            stt += ti * ti
+            stq += ti * qi
             m = n + 1.0
             den = m * stt - st * st
             if den <= 0.0:
@@ -74,8 +79,7 @@ def foaw_update(buf_t, buf_q, n_filled, head, t, q, d, out):
             icpt = (sq - slope * st) / m
             ok = True
             for i in range(n + 1):
-                k = (head - i) % N
-                r = buf_q[k, j] - (icpt + slope * (buf_t[k] - t))
+                r = (buf_q[i, j] - q0) - (icpt + slope * (buf_t[i] - t))
                 if r > d or r < -d:
                     ok = False
                     break
@@ -83,7 +87,7 @@ def foaw_update(buf_t, buf_q, n_filled, head, t, q, d, out):
                 break
             best = slope
         out[j] = best
-    return n_filled, head
+    return n_filled
 
 
 class VelocityEstimator:
@@ -119,14 +123,12 @@ class VelocityEstimator:
         self._q = np.zeros((self.max_window, 3))
         self.qd = np.zeros(3)
         self._n = 0
-        self._head = -1
         self._last_t = math.nan
         self._last_q = np.zeros(3)
 
     def reset(self) -> None:
         """Forget the history."""
         self._n = 0
-        self._head = -1
         self.qd[:] = 0.0
         self._last_t = math.nan
 
@@ -146,5 +148,5 @@ class VelocityEstimator:
             self._last_q[:] = q
             self._last_t = t
         else:
-            self._n, self._head = foaw_update(self._t, self._q, self._n, self._head, t, q, self.band, self.qd)
+            self._n = foaw_update(self._t, self._q, self._n, t, q, self.band, self.qd)
         return self.qd
