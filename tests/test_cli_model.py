@@ -20,3 +20,17 @@ def test_unknown_command_exits_2(capsys):
 def test_help_exits_0(capsys):
     assert main(["--help"]) == 0
     assert "walkthrough" in capsys.readouterr().out
+
+
+def test_atomic_files_get_the_usual_mode(tmp_path):
+    import os
+
+    from falconlfd._io import atomic_path
+
+    target = tmp_path / "out.bin"
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(b"x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (target.stat().st_mode & 0o777) == (0o666 & ~mask)
+    assert [p.name for p in tmp_path.iterdir()] == ["out.bin"]  # no temporary left behind
