@@ -47,11 +47,12 @@ def test_targets_in_the_realistic_simulator(paper_run):
     assert max(a["mass_error_end_of_phase"]) < 0.05
 
 
-def test_same_seed_same_numbers(tmp_path, paper_run):
-    scenario = Scenario(seed=3, controllers=("adaptive",))
-    r = run_experiment(scenario, tmp_path, figures=False)
-    again = json.loads((tmp_path / "metrics.json").read_text())["controllers"]["adaptive"]
-    assert again == paper_run[1]["controllers"]["adaptive"]
+def test_same_seed_same_metrics_file(tmp_path, paper_run):
+    out = paper_run[0]
+    assert main(["experiment", "paper", "--out", str(tmp_path), "--seed", "3", "--no-plots"]) == 0
+    assert (tmp_path / "metrics.json").read_text() == (out / "metrics.json").read_text()
+    assert "wall_s" in json.loads((tmp_path / "timings.json").read_text())
+    r = run_experiment(Scenario(seed=3, controllers=("adaptive",)), None, figures=False)
     other = run_experiment(Scenario(seed=4, controllers=("adaptive",)), None, figures=False)
     assert other.runs["adaptive"].metrics != r.runs["adaptive"].metrics
 

@@ -21,7 +21,8 @@ the demonstrated (fitted) trajectory over the whole replay:
   that band; and ``mass_error_end_of_phase``: the relative error of ``m_hat`` at the end of
   each phase (before the toy, with the toy, after it).
 
-The same seed gives the same numbers (the simulation is deterministic given the seed).
+The same seed gives the same ``metrics.json`` (the simulation is deterministic given the
+seed); wall-clock timings go to ``timings.json`` beside it.
 """
 
 from __future__ import annotations
@@ -152,7 +153,6 @@ class ExperimentResult:
                            "samples": int(len(self.trajectory.t)),
                            "smoothing": _jsonable(self.trajectory.meta.get("smoothing"))},
             "controllers": {n: r.metrics for n, r in self.runs.items()},
-            "timings_s": self.timings,
         }
 
 
@@ -301,11 +301,13 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
 
 
 def _write_metrics(result: ExperimentResult, out: pathlib.Path) -> None:
-    path = out / "metrics.json"
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(_jsonable(result.metrics()), indent=2, sort_keys=False) + "\n")
-    if path not in result.files:
-        result.files.append(path)
+    """``metrics.json`` (deterministic for a seed) and ``timings.json`` (wall times, which vary)."""
+    for name, data in (("metrics.json", result.metrics()), ("timings.json", {"wall_s": result.timings})):
+        path = out / name
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+        if path not in result.files:
+            result.files.append(path)
 
 
 def _write(result: ExperimentResult, out: pathlib.Path, figures: bool) -> None:

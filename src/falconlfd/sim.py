@@ -461,11 +461,10 @@ class FalconSimulator:
         """Let a scripted hand move the effector along ``path(t) -> (3,)`` (None releases it).
 
         While a hand holds the grip the effector follows the path exactly (velocity by a
-        central difference, or the path's own ``velocity(t)`` when it has one).
+        central difference, or the path's own ``velocity(t)`` when it has one). When the
+        hand lets go, the effector keeps the hand's last velocity.
         """
         self._hand = path
-        if path is None:
-            self.v[:] = 0.0 if not np.all(np.isfinite(self.v)) else self.v
 
     def _follow_hand(self) -> None:
         t = self.t
@@ -476,8 +475,9 @@ class FalconSimulator:
         else:
             h = 1e-4
             self.v = (np.asarray(self._hand(t + h), float) - np.asarray(self._hand(t - h), float)) / (2 * h)
-        if p.shape != (3,) or not in_workspace(p, margin=0.0):
-            raise PlantError(f"the scripted hand left the workspace at t = {t:.3f} s (p = {p})")
+        if p.shape != (3,) or not K.ik_jac(float(p[0]), float(p[1]), float(p[2]), self._zero3.copy(),
+                                           np.empty((3, 3))):
+            raise PlantError(f"the scripted hand left the Falcon's reach at t = {t:.3f} s (p = {p})")
         self.x = p.copy()
 
     def _set_torque(self, tau) -> None:

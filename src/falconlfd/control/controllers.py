@@ -146,7 +146,7 @@ class TrackingController(_Measured):
     Lambda : float or (3,)
         Diagonal of Lambda (1/s).
     K_d : float or (3,)
-        Diagonal of K_d (count s/m^2... force per speed, in the model's units).
+        Diagonal of K_d: Cartesian force per unit of s (count s/m^2 in the model's units).
     k : float
         Adaptation constant of the Lyapunov function (larger is slower).
     gamma0 : float
