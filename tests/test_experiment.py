@@ -77,6 +77,13 @@ def test_cli_misuse_exits_2(tmp_path, capsys, args, match):
     assert match in err and "Traceback" not in err
 
 
+def test_output_that_is_a_file_exits_2(tmp_path, capsys):
+    f = tmp_path / "taken"
+    f.write_text("x")
+    assert main(["experiment", "paper", "--out", str(f), "--no-plots"]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err
+
+
 def test_scenario_validation():
     with pytest.raises(InputError, match="removed after it is added"):
         Scenario(toy_added=3.0, toy_removed=2.0)

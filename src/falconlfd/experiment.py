@@ -118,7 +118,7 @@ class Scenario:
     def settings(self) -> dict[str, Any]:
         d = asdict(self)
         d["sim"] = {k: v for k, v in asdict(self.sim).items() if k != "params"}
-        d["sim"]["true_params"] = asdict(self.sim.params)
+        d["sim"]["params"] = asdict(self.sim.params)  # before any mismatch is drawn
         d["payload_schedule"] = self.payload().describe()
         d["units"] = {"Lambda": "1/s", "K_d": "count s/m^2", "m_bar": "mass unit (0.1 g)",
                       "toy_grams": "g", "times": "s"}
@@ -144,6 +144,7 @@ class ExperimentResult:
     runs: dict[str, ControllerRun]
     timings: dict[str, float]
     m_true: float
+    plant_params: Any = None
     files: list[pathlib.Path] = field(default_factory=list)
 
     def metrics(self) -> dict[str, Any]:
@@ -152,6 +153,7 @@ class ExperimentResult:
             "trajectory": {"duration_s": float(self.trajectory.duration),
                            "samples": int(len(self.trajectory.t)),
                            "smoothing": _jsonable(self.trajectory.meta.get("smoothing"))},
+            "plant_parameters": asdict(self.plant_params) if self.plant_params is not None else None,
             "controllers": {n: r.metrics for n, r in self.runs.items()},
         }
 
@@ -262,6 +264,11 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
     from .loop import run_replay
 
     scenario = scenario or Scenario()
+    if out is not None:
+        out = pathlib.Path(out)
+        if out.exists() and not out.is_dir():
+            raise InputError(f"output {out} exists and is not a directory")
+        out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     demo, truth, traj = _demonstrate(scenario)
@@ -287,12 +294,11 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
         runs[name] = ControllerRun(name, log, _metrics(name, log, scenario, sim.true_params.m), wall)
     timings["simulations"] = time.perf_counter() - t_sim
     timings["simulated_time_per_controller"] = float(traj.duration + scenario.settle)
-    result = ExperimentResult(scenario, demo, truth, traj, runs, timings, m_true=sim.true_params.m)
+    result = ExperimentResult(scenario, demo, truth, traj, runs, timings, m_true=sim.true_params.m,
+                              plant_params=sim.true_params)
     if progress is not None:
         progress("replay", 1.0)
     if out is not None:
-        out = pathlib.Path(out)
-        out.mkdir(parents=True, exist_ok=True)
         _write(result, out, figures)
     timings["total"] = time.perf_counter() - t0
     if out is not None:

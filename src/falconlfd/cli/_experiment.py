@@ -28,6 +28,7 @@ def paper(
     = "consistent",
     quantize: Annotated[bool, typer.Option(help="Quantise encoder readings to ticks.")] = True,
     friction: Annotated[str, typer.Option(help="Plant friction: stick, smooth or none.")] = "stick",
+    integer_torque: Annotated[bool, typer.Option(help="Round and clamp torques like the firmware.")] = True,
     noise_ticks: Annotated[float, typer.Option(help="Encoder noise (ticks, std).", min=0.0)] = 0.0,
     latency: Annotated[int, typer.Option(help="Sensor latency (control periods).", min=0)] = 0,
     mismatch: Annotated[float, typer.Option(help="Plant parameter mismatch (fraction, e.g. 0.1).", min=0.0,
@@ -49,7 +50,7 @@ def paper(
     if friction not in ("stick", "smooth", "none"):
         raise typer.BadParameter(f"expected stick, smooth or none, got {friction!r}", param_hint="--friction")
     sim = SimConfig(quantize=quantize, friction=friction, noise_ticks=noise_ticks, latency=latency,
-                    mismatch=mismatch)
+                    mismatch=mismatch, integer_torque=integer_torque)
     extra = {} if lambda_ is None else {"Lambda": lambda_}
     scenario = Scenario(toy_grams=toy_grams, toy_added=toy_added,
                         toy_removed=None if toy_removed < 0 else toy_removed, controllers=names, law=law,
