@@ -52,9 +52,9 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_path
-from .errors import InputError
-from .plant import Plant, PlantError, Reading
+from .._io import atomic_path
+from ..errors import InputError
+from ..plant import Plant, PlantError, Reading
 
 __all__ = [
     "RunLog",
@@ -475,7 +475,7 @@ def _write_zero(plant) -> BaseException | None:
 def _wrap_safety(plant, safety):
     if safety is None:
         return plant
-    from .safety import SafePlant, SafetyLimits
+    from ..safety import SafePlant, SafetyLimits
 
     if isinstance(safety, SafePlant):
         return safety
@@ -496,7 +496,7 @@ class _Fk:
     """Warm-started forward kinematics of the ticks (for rows without a controller)."""
 
     def __init__(self) -> None:
-        from . import _kernels, kinematics
+        from .. import _kernels, kinematics
 
         self._fk = _kernels.fk
         self._ticks_to_angles = kinematics.ticks_to_angles
@@ -726,7 +726,7 @@ def _make_record_controller(controller):
     if isinstance(controller, str):
         if controller in ("zero", "none"):
             return None
-        from .control import make_controller
+        from ..control import make_controller
 
         return make_controller(controller)
     return controller
