@@ -1,0 +1,126 @@
+"""The real-time schedule: the sleep-then-spin pacer, and the process state a real-time run
+holds while it lasts (GC off, 1 ns timer slack, SCHED_FIFO, SIGTERM and SIGHUP as
+``KeyboardInterrupt``)."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import gc
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+
+#: Default lead time of the busy wait before each deadline (s).
+SPIN = 0.0004
+#: When a real-time loop falls this many periods behind, it re-anchors its schedule
+#: instead of running a burst of back-to-back cycles.
+MAX_BEHIND = 3
+
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+
+
+@contextlib.contextmanager
+def _realtime_context(enabled: bool, priority: int | None, meta: dict) -> Iterator[None]:
+    """GC off, timer slack 1 ns, SCHED_FIFO when permitted; all restored on exit."""
+    meta.setdefault("gc_disabled", False)
+    meta.setdefault("sched_fifo", False)
+    meta.setdefault("timer_slack_ns", -1)
+    if not enabled:
+        yield
+        return
+    gc_was = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    meta["gc_disabled"] = True
+    libc = None
+    old_slack = None
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        old_slack = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+            meta["timer_slack_ns"] = 1
+    old_policy = None
+    if priority is not None and hasattr(os, "sched_setscheduler"):
+        try:
+            old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+            meta["sched_fifo"] = True
+        except (OSError, ValueError) as exc:
+            meta["sched_fifo_error"] = f"{type(exc).__name__}: {exc}"
+            old_policy = None
+    try:
+        yield
+    finally:
+        if old_policy is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, old_policy[0], old_policy[1])
+        if libc is not None and old_slack is not None and old_slack > 0:
+            with contextlib.suppress(Exception):
+                libc.prctl(_PR_SET_TIMERSLACK, old_slack, 0, 0, 0)
+        if gc_was:
+            gc.enable()
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt(meta: dict) -> Iterator[None]:
+    """While a run lasts, SIGTERM and SIGHUP raise ``KeyboardInterrupt`` in the loop, so
+    ``kill`` or a closed terminal also take the zero-torque exit path (main thread only)."""
+    installed = {}
+    if threading.current_thread() is threading.main_thread():
+        def interrupt(signum, frame):
+            raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+        for sig in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)):
+            if sig is None:
+                continue
+            with contextlib.suppress(ValueError, OSError):
+                installed[sig] = signal.signal(sig, interrupt)
+    meta["signals_handled"] = ",".join(signal.Signals(s).name for s in installed) or "none"
+    try:
+        yield
+    finally:
+        for sig, old in installed.items():
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, old)
+
+
+class _Pacer:
+    """Holds the period: ``wait()`` returns at the next deadline (real time) or at once.
+
+    ``t0`` is the wall time (``time.perf_counter_ns``) of :meth:`start`, ``deadline`` the
+    current cycle's deadline, ``dt_ns`` the period (ns).
+    """
+
+    def __init__(self, dt: float, realtime: bool, spin: float = SPIN) -> None:
+        self.dt_ns = int(round(dt * 1e9))
+        self.realtime = bool(realtime)
+        self.spin_ns = int(spin * 1e9)
+        self.deadline = time.perf_counter_ns()
+        self.t0 = self.deadline
+
+    def start(self) -> int:
+        self.t0 = self.deadline = time.perf_counter_ns()
+        return self.t0
+
+    def wait(self) -> int:
+        """Advance the deadline by one period and wait for it; return the wall time (ns)."""
+        self.deadline += self.dt_ns
+        now = time.perf_counter_ns()
+        if not self.realtime:
+            return now
+        behind = now - self.deadline
+        if behind > MAX_BEHIND * self.dt_ns:  # far behind: re-anchor, do not burst
+            self.deadline = now
+            return now
+        rest = self.deadline - now - self.spin_ns
+        if rest > 0:
+            time.sleep(rest * 1e-9)
+        while True:
+            now = time.perf_counter_ns()
+            if now >= self.deadline:
+                return now
+

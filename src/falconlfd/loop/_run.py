@@ -1,0 +1,198 @@
+"""What both modes share: setup checks, writing a row of the log, the exit path."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..plant import PlantError, Reading
+from ._realtime import _Pacer
+from .runlog import RunLog
+
+#: LED bits of the Falcon (FALCON.md section 9); the loop shows its state with them.
+LED_GREEN, LED_BLUE, LED_RED = 0x02, 0x04, 0x08
+
+
+class NotHomedError(PlantError):
+    """The plant reports un-homed encoders: positions would be meaningless."""
+
+
+def _as_stop(stop) -> Callable[[], bool]:
+    if stop is None:
+        return lambda: False
+    if isinstance(stop, threading.Event):
+        return stop.is_set
+    if callable(stop):
+        return stop
+    raise InputError(f"stop must be None, a threading.Event or a callable, got {type(stop).__name__}")
+
+
+def _write_zero(plant) -> BaseException | None:
+    """Leave the plant at zero torque; return the error if that failed (never raises)."""
+    for _ in range(3):  # a second Ctrl-C must not skip the zero command
+        try:
+            if hasattr(plant, "write_zero"):
+                plant.write_zero()
+            else:
+                plant.step(np.zeros(3))
+            return None
+        except KeyboardInterrupt:
+            continue
+        except Exception as exc:  # reported to the caller through the log and the exception
+            return exc
+    return KeyboardInterrupt("interrupted while writing zero torque")
+
+
+def _wrap_safety(plant, safety):
+    if safety is None:
+        return plant
+    from ..safety import SafePlant, SafetyLimits
+
+    if isinstance(safety, SafePlant):
+        return safety
+    if isinstance(safety, SafetyLimits):
+        return SafePlant(plant, safety)
+    raise InputError(f"safety must be None, a SafetyLimits or a SafePlant, got {type(safety).__name__}")
+
+
+def _check_homed(r: Reading, plant) -> None:
+    if not r.homed:
+        raise NotHomedError(
+            f"{plant.name}: the encoders are not homed, so positions would be wrong; home the "
+            "device first (the USB driver guides you through it: pull the grip fully out, then "
+            "push it in)")
+
+
+class _Fk:
+    """Warm-started forward kinematics of the ticks (for rows without a controller)."""
+
+    def __init__(self) -> None:
+        from .. import _kernels, kinematics
+
+        self._fk = _kernels.fk
+        self._ticks_to_angles = kinematics.ticks_to_angles
+        self.guess = np.array([0.0, 0.0, 0.11])
+        self.J = np.empty((3, 3))
+        self.p = np.empty(3)
+
+    def __call__(self, ticks) -> np.ndarray:
+        """Position (m) for encoder ``ticks``; NaN where forward kinematics fails."""
+        q = self._ticks_to_angles(np.asarray(ticks))
+        g = self.guess
+        _, _, ok = self._fk(q[0], q[1], q[2], g[0], g[1], g[2], 1e-9, 30, 12, self.p, self.J)
+        if ok:
+            g[:] = self.p
+            return self.p.copy()
+        return np.full(3, np.nan)
+
+
+def _log_reading(log: RunLog, k: int, r: Reading) -> None:
+    log.plant_t[k] = r.t
+    log.ticks[k] = r.ticks
+    log.buttons[k] = r.buttons
+    truth = r.truth
+    if truth is not None:
+        if not log.has_truth:
+            log._add_truth()
+        if "x" in truth:
+            log.truth_x[k] = truth["x"]
+        if "v" in truth:
+            log.truth_v[k] = truth["v"]
+        if "payload" in truth:
+            log.truth_payload[k] = truth["payload"]
+
+
+def _log_state(log: RunLog, k: int, st) -> None:
+    log.x[k] = st.x
+    log.v[k] = st.v
+    log.e[k] = st.e
+    log.s[k] = st.s
+    log.tau[k] = st.tau
+    log.gamma_hat[k] = st.gamma_hat
+    log.m_hat[k] = st.m_hat
+
+
+def _end_cycle(log: RunLog, k: int, now: int, prev: int, pacer: _Pacer,
+               on_cycle: Callable[[RunLog, int], None] | None) -> None:
+    """Close row ``k``: its timing columns, then ``log.n = k + 1``, then ``on_cycle(log, k)``.
+
+    The last step of every cycle of both modes, once the rest of the row is written, so
+    ``compute`` covers the plant step, the controller and the log. It runs at 1 kHz: it
+    takes positional arguments, returns nothing and creates no object the same lines
+    written inline would not.
+
+    Parameters
+    ----------
+    log : RunLog
+        The run's log; row ``k`` is written but for ``wall``, ``period``, ``compute`` and
+        ``overrun``.
+    k : int
+        Row index (the cycle).
+    now, prev : int
+        ``time.perf_counter_ns()`` at the start of cycle ``k`` and of cycle ``k - 1``
+        (``prev`` is not read in row 0).
+    pacer : _Pacer
+        The run's schedule: ``t0`` is the start of row 0, ``deadline`` the deadline of
+        cycle ``k``; an overrun is work that ends after the next deadline (real time only).
+    on_cycle : callable or None
+        The run's callback, handed the complete row.
+    """
+    log.wall[k] = (now - pacer.t0) * 1e-9
+    if k:
+        log.period[k] = (now - prev) * 1e-9
+    end = time.perf_counter_ns()
+    log.compute[k] = (end - now) * 1e-9
+    log.overrun[k] = pacer.realtime and end > pacer.deadline + pacer.dt_ns
+    log.n = k + 1
+    if on_cycle is not None:
+        on_cycle(log, k)
+
+
+@dataclass
+class _Run:
+    """Exit bookkeeping shared by the two modes."""
+
+    plant: Any
+    log: RunLog
+    stop_reason: str = "completed"
+
+    def finish(self, exc: BaseException | None) -> None:
+        zero_err = _write_zero(self.plant)
+        self.log._trim()
+        self.log.meta["stop_reason"] = self.stop_reason if exc is None else _reason(exc)
+        if exc is not None:
+            self.log.meta["error"] = f"{type(exc).__name__}: {exc}"
+            with contextlib.suppress(Exception):
+                exc.run_log = self.log  # type: ignore[attr-defined]
+        if zero_err is not None:
+            self.log.meta["zero_torque_error"] = f"{type(zero_err).__name__}: {zero_err}"
+            if exc is not None:
+                with contextlib.suppress(Exception):
+                    exc.add_note(f"writing zero torque afterwards also failed: {zero_err}")
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    trigger = getattr(exc, "trigger", None)
+    if trigger:
+        return f"safety: {trigger}"
+    return f"error: {type(exc).__name__}"
+
+
+def _controller_step(plant, controller, r, x_d, xd_d, xdd_d) -> np.ndarray:
+    try:
+        tau = controller.step(r, x_d, xd_d, xdd_d)
+    except Exception as exc:
+        trip = getattr(plant, "trip", None)
+        if trip is not None:  # a SafePlant: latch zero torque and raise SafetyStop from exc
+            trip("controller", f"the controller raised {type(exc).__name__}: {exc}", cause=exc)
+        raise
+    return tau

@@ -1,0 +1,361 @@
+"""The two modes of the loop, side by side: replay (follow a trajectory with a controller,
+after a smooth approach to its start) and record (a helper moves the grip under zero torque
+or gravity compensation; every sample goes to a recorder). They share every helper and the
+same cycle structure (setup, warm-up, cycle, exit), kept in step here."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..plant import Plant, PlantError
+from ._realtime import SPIN, _Pacer, _realtime_context, _terminate_as_interrupt
+from ._run import (
+    LED_BLUE,
+    LED_GREEN,
+    _as_stop,
+    _check_homed,
+    _controller_step,
+    _end_cycle,
+    _Fk,
+    _log_reading,
+    _log_state,
+    _Run,
+    _wrap_safety,
+)
+from .runlog import PHASE_APPROACH, PHASE_RECORDING, PHASE_SETTLE, PHASE_TRAJECTORY, PHASE_WAITING, RunLog
+
+__all__ = ["run_replay", "minimum_jerk", "run_record", "Recording"]
+
+
+# --------------------------------------------------------------------------------------
+# replay
+def minimum_jerk(p0: np.ndarray, p1: np.ndarray, T: float, t: float,
+                 out: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    r"""Rest-to-rest minimum-jerk motion from ``p0`` to ``p1`` in ``T`` seconds, at ``t``.
+
+    .. math::
+        x(t) = p_0 + (p_1 - p_0)(10\sigma^3 - 15\sigma^4 + 6\sigma^5), \quad \sigma = t / T
+
+    (Flash and Hogan 1985, doi:10.1523/JNEUROSCI.05-07-01688.1985). Writes position,
+    velocity and acceleration into the three arrays of ``out``; holds the end points
+    outside [0, T].
+    """
+    x, xd, xdd = out
+    if t <= 0.0 or T <= 0.0 or t >= T:
+        x[:] = p0 if (t <= 0.0 and T > 0.0) else p1
+        xd[:] = 0.0
+        xdd[:] = 0.0
+        return
+    sig = t / T
+    a = sig**3 * (10.0 - 15.0 * sig + 6.0 * sig * sig)
+    b = 30.0 * sig**2 * (1.0 - sig) ** 2 / T
+    c = 60.0 * sig * (1.0 - sig) * (1.0 - 2.0 * sig) / (T * T)
+    d = p1 - p0
+    np.multiply(d, a, out=x)
+    x += p0
+    np.multiply(d, b, out=xd)
+    np.multiply(d, c, out=xdd)
+
+
+def run_replay(plant: Plant, controller, trajectory, *, approach: float | None = None,
+               settle: float = 0.0, safety=None, on_cycle: Callable[[RunLog, int], None] | None = None,
+               stop=None, realtime_priority: int | None = 10, spin: float = SPIN) -> RunLog:
+    """Follow ``trajectory`` with ``controller`` on ``plant``; return the log of every cycle.
+
+    Parameters
+    ----------
+    plant : Plant
+        Reset here (zero torque), never closed: the caller owns it.
+    controller : Controller
+        Reset at the first reading; used for the approach and the trajectory.
+    trajectory : Trajectory
+        Anything with ``t`` (array), ``start`` (3,), ``duration`` (s) and
+        ``reference(t) -> (x_d, xd_d, xdd_d)``.
+    approach : float, optional
+        If given, first move for this many seconds (minimum jerk, rest to rest) from the
+        grip's position at reset to ``trajectory.start``. Rows of the approach have phase
+        :data:`PHASE_APPROACH` and times ``t < trajectory.t[0]``.
+    settle : float
+        Extra seconds holding the end point after the trajectory (phase :data:`PHASE_SETTLE`).
+    safety : SafetyLimits or SafePlant, optional
+        Wrap the plant in the safety layer (:mod:`falconlfd.safety`).
+    on_cycle : callable, optional
+        ``on_cycle(log, k)`` after row ``k`` is written (keep it cheap: it runs in the loop).
+    stop : threading.Event or callable, optional
+        Checked every cycle; when set the run ends early (``meta["stop_reason"] == "stop"``).
+    realtime_priority : int or None
+        SCHED_FIFO priority tried for real-time plants (best effort); None to skip.
+    spin : float
+        Busy-wait lead before each deadline (s), real-time plants only.
+
+    Returns
+    -------
+    RunLog
+        ``log.t`` is the trajectory's time on the trajectory rows (``log.start_index`` is the
+        first of them), so ``log.x`` compares directly with the trajectory at ``log.t``.
+
+    Raises
+    ------
+    NotHomedError, PlantError, SafetyStop, KeyboardInterrupt, or what the controller
+    raised; zero torque has been written before it propagates, and the partial log is
+    attached to the exception as ``exc.run_log``.
+    """
+    if approach is not None and not (math.isfinite(approach) and approach > 0):
+        raise InputError(f"approach must be a positive duration in seconds or None, got {approach!r}")
+    if not (math.isfinite(settle) and settle >= 0):
+        raise InputError(f"settle must be a non-negative duration in seconds, got {settle!r}")
+    plant = _wrap_safety(plant, safety)
+    dt = float(plant.dt)
+    t_start = float(np.asarray(trajectory.t)[0])
+    duration = float(trajectory.duration)
+    n_app = int(round(approach / dt)) if approach else 0
+    n_traj = int(math.floor(duration / dt + 1e-9)) + 1
+    n_settle = int(round(settle / dt))
+    n = n_app + n_traj + n_settle
+    log = RunLog(n, dt, plant.realtime, meta={
+        "mode": "replay", "plant": plant.name, "controller": getattr(controller, "name", "?"),
+        "approach": float(approach or 0.0), "settle": float(settle)})
+    log.start_index = n_app
+    run = _Run(plant, log)
+    should_stop = _as_stop(stop)
+    p_goal = np.asarray(trajectory.start, dtype=float).reshape(3)
+    ref = (np.empty(3), np.empty(3), np.empty(3))
+    pacer = _Pacer(dt, plant.realtime, spin)
+    exc_out: BaseException | None = None
+    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
+        try:
+            r = plant.reset()
+            _check_homed(r, plant)
+            controller.reset(r)
+            p0 = _Fk()(r.ticks)
+            if plant.realtime and np.all(np.isfinite(p0)):
+                # warm-up: the first call of a controller may compile or import (tens of ms);
+                # one discarded step at rest, then a fresh reset, keeps that out of the schedule
+                z3 = np.zeros(3)
+                controller.step(r, p0, z3, z3)
+                _log_reading(log, 0, r)  # touches the log's pages and allocates truth columns
+                _log_state(log, 0, controller.state)
+                controller.reset(r)
+            if not np.all(np.isfinite(p0)):
+                raise PlantError(f"{plant.name}: forward kinematics failed at the first reading "
+                                 f"(ticks {r.ticks})")
+            log.meta["p0"] = repr(tuple(float(v) for v in p0))
+            tau = None
+            wall0 = pacer.start()
+            prev = wall0
+            for k in range(n):
+                if k == 0:
+                    now = wall0
+                else:
+                    now = pacer.wait()
+                    leds = LED_BLUE if k < n_app else LED_GREEN
+                    r = plant.step(tau, leds)
+                # reference at this row's time
+                if k < n_app:
+                    t_k = t_start - (n_app - k) * dt
+                    minimum_jerk(p0, p_goal, n_app * dt, k * dt, ref)
+                    x_d, xd_d, xdd_d = ref
+                    log.phase[k] = PHASE_APPROACH
+                else:
+                    t_k = t_start + (k - n_app) * dt
+                    x_d, xd_d, xdd_d = trajectory.reference(t_k)
+                    log.phase[k] = PHASE_TRAJECTORY if k < n_app + n_traj else PHASE_SETTLE
+                tau = _controller_step(plant, controller, r, x_d, xd_d, xdd_d)
+                log.t[k] = t_k
+                log.x_d[k] = x_d
+                log.xd_d[k] = xd_d
+                log.xdd_d[k] = xdd_d
+                _log_reading(log, k, r)
+                _log_state(log, k, controller.state)
+                _end_cycle(log, k, now, prev, pacer, on_cycle)
+                prev = now
+                if should_stop():
+                    run.stop_reason = "stop"
+                    break
+        except BaseException as exc:
+            exc_out = exc
+            raise
+        finally:
+            run.finish(exc_out)
+    return log
+
+
+# --------------------------------------------------------------------------------------
+# record
+@dataclass
+class Recording:
+    """Outcome of :func:`run_record`.
+
+    Attributes
+    ----------
+    demonstration : object
+        What ``recorder.close()`` returned (a :class:`falconlfd.demonstration.Demonstration`).
+    log : RunLog
+        Every cycle, including the wait for the start trigger (phase 0).
+    samples : int
+        Samples handed to the recorder.
+    stop_reason : str
+        ``"button"``, ``"duration"``, ``"stop"``, ``"wait_timeout"``, ``"limit"``.
+    """
+
+    demonstration: Any
+    log: RunLog
+    samples: int
+    stop_reason: str
+
+
+def _make_record_controller(controller):
+    if controller is None:
+        return None
+    if isinstance(controller, str):
+        if controller in ("zero", "none"):
+            return None
+        from ..control import make_controller
+
+        return make_controller(controller)
+    return controller
+
+
+def run_record(plant: Plant, recorder, *, controller=None, duration: float | None = None,
+               start_button: int | None = 0x1, stop_button: int | None = 0x1, start=None, stop=None,
+               wait_timeout: float | None = None, limit: float = 600.0, safety=None,
+               on_cycle: Callable[[RunLog, int], None] | None = None,
+               realtime_priority: int | None = 10, spin: float = SPIN) -> Recording:
+    """Let a helper move the grip and record every sample.
+
+    The plant runs with zero torque (``controller=None``) or under a controller that ignores
+    the reference, typically ``"gravity"`` (gravity compensation at the nominal mass, made
+    with :func:`falconlfd.control.make_controller`). Recording starts when ``start_button``
+    is pressed (a rising edge of that bit of ``Reading.buttons``) or ``start`` is set, and
+    stops when ``stop_button`` is pressed again, ``stop`` is set or ``duration`` seconds of
+    recording have passed. Each recorded cycle calls ``recorder.append(t, ticks, buttons)``
+    with ``t`` counted from the first recorded sample, so the recorder's journal keeps every
+    sample even if the session is interrupted; ``recorder.close()`` is called on every exit
+    path.
+
+    Parameters
+    ----------
+    start_button, stop_button : int or None
+        Button bitmasks; ``start_button=None`` starts at once, ``stop_button=None`` ignores
+        the buttons for stopping.
+    start, stop : threading.Event or callable, optional
+        Keyboard (or any other) start and stop triggers, checked every cycle.
+    wait_timeout : float, optional
+        Give up waiting for the start trigger after this many seconds.
+    limit : float
+        Hard cap on the recording (s) when no other stop comes (bounds memory and a
+        forgotten session); ``stop_reason`` is then ``"limit"``.
+    """
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"duration must be a positive number of seconds or None, got {duration!r}")
+    if wait_timeout is not None and not (math.isfinite(wait_timeout) and wait_timeout > 0):
+        raise InputError(f"wait_timeout must be a positive number of seconds or None, got {wait_timeout!r}")
+    if not (math.isfinite(limit) and limit > 0):
+        raise InputError(f"limit must be a positive number of seconds, got {limit!r}")
+    ctrl = _make_record_controller(controller)
+    plant = _wrap_safety(plant, safety)
+    dt = float(plant.dt)
+    est = min(duration if duration else 60.0, limit) + (wait_timeout if wait_timeout else 10.0)
+    log = RunLog(int(est / dt) + 16, dt, plant.realtime, meta={
+        "mode": "record", "plant": plant.name,
+        "controller": getattr(ctrl, "name", "zero torque") if ctrl is not None else "zero torque"})
+    run = _Run(plant, log)
+    start_now = _as_stop(start) if start is not None else (lambda: start_button is None)
+    should_stop = _as_stop(stop)
+    n_rec_max = int(round(min(duration, limit) / dt)) if duration else int(round(limit / dt))
+    cap_reason = "duration" if duration and duration <= limit else "limit"
+    n_wait_max = int(round(wait_timeout / dt)) if wait_timeout else None
+    fk = _Fk()
+    zero = np.zeros(3)
+    pacer = _Pacer(dt, plant.realtime, spin)
+    exc_out: BaseException | None = None
+    samples = 0
+    demo = None
+    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
+        try:
+            r = plant.reset()
+            _check_homed(r, plant)
+            x_hold = fk(r.ticks)  # the reference a record controller is handed (it ignores it)
+            if ctrl is not None:
+                ctrl.reset(r)
+            if plant.realtime:  # warm-up outside the schedule (see run_replay)
+                if ctrl is not None:
+                    ctrl.step(r, x_hold, zero, zero)
+                    ctrl.reset(r)
+                _log_reading(log, 0, r)
+            recording = False
+            prev_buttons = r.buttons
+            t_rec0 = 0.0
+            k_rec0 = 0
+            tau = zero
+            wall0 = pacer.start()
+            prev = wall0
+            k = 0
+            while True:
+                if k == 0:
+                    now = wall0
+                else:
+                    now = pacer.wait()
+                    r = plant.step(tau, LED_GREEN if recording else LED_BLUE)
+                log._ensure(k)
+                pressed = r.buttons & ~prev_buttons
+                prev_buttons = r.buttons
+                if not recording:
+                    if start_now() or (start_button is not None and pressed & start_button):
+                        recording = True
+                        t_rec0 = r.t
+                        k_rec0 = k
+                        pressed = 0  # the press that started must not also stop
+                        log.start_index = k
+                    elif n_wait_max is not None and k >= n_wait_max:
+                        run.stop_reason = "wait_timeout"
+                        break
+                if recording:
+                    if (stop_button is not None and pressed & stop_button) or should_stop():
+                        run.stop_reason = "button" if not should_stop() else "stop"
+                        break
+                    recorder.append(r.t - t_rec0, r.ticks, r.buttons)
+                    samples += 1
+                    if k - k_rec0 + 1 >= n_rec_max:
+                        run.stop_reason = cap_reason
+                elif should_stop():
+                    run.stop_reason = "stop"
+                    break
+                if ctrl is not None:
+                    tau = _controller_step(plant, ctrl, r, x_hold, zero, zero)
+                    _log_state(log, k, ctrl.state)
+                    if np.all(np.isfinite(ctrl.state.x)):
+                        x_hold = ctrl.state.x.copy()
+                else:
+                    log.x[k] = fk(r.ticks)
+                    log.tau[k] = zero
+                log.t[k] = r.t - t_rec0 if recording else r.t
+                log.phase[k] = PHASE_RECORDING if recording else PHASE_WAITING
+                _log_reading(log, k, r)
+                _end_cycle(log, k, now, prev, pacer, on_cycle)
+                prev = now
+                if run.stop_reason in ("duration", "limit"):
+                    break
+                k += 1
+        except BaseException as exc:
+            exc_out = exc
+            raise
+        finally:
+            run.finish(exc_out)
+            close_err = None
+            try:
+                demo = recorder.close()
+            except Exception as exc:
+                close_err = exc
+            if close_err is not None:
+                if exc_out is None:
+                    raise close_err
+                exc_out.add_note(f"closing the recorder also failed: {close_err}")
+    log.meta["samples"] = samples
+    return Recording(demo, log, samples, run.stop_reason)
