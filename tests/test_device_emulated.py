@@ -244,3 +244,81 @@ def test_torque_reaches_the_physics_with_the_model_sign():
     dev = _ready()
     dev.step(np.array([123.0, -45.0, 6.0]))
     assert np.allclose(dev.link.truth()["tau"], [123.0, -45.0, 6.0])
+
+
+# ---- regression tests: each pins a defect of the exchange ------------------------------
+def _guarded(fn, limit=5000):
+    """Wrap a link's read so that a driver looping without end fails the test instead."""
+    calls = [0]
+
+    def read(n, timeout):
+        calls[0] += 1
+        if calls[0] > limit:
+            raise RuntimeError(f"the driver is still reading after {limit} reads: unbounded loop")
+        return fn(n, timeout)
+
+    return read
+
+
+def test_garbage_stream_cannot_hang_an_exchange():
+    # a link that streams bytes which never form a packet used to keep _read_packet reading
+    # forever (inside the safety layer's lock, with the last torque applied)
+    dev = _ready()
+    dev.step(np.array([300.0, 300.0, 300.0]))
+    dev.link.read = _guarded(lambda n, timeout: b"\x00" * n)
+    with pytest.raises(LinkStalledError, match="zero torque was sent"):
+        dev.step(np.array([300.0, 300.0, 300.0]))
+    assert dev.link.commands[-1].zero
+
+
+def test_packet_flood_after_a_resend_cannot_hang_an_exchange():
+    # after a re-send the driver keeps the newest of the packets already there; a link
+    # that floods valid packets used to keep that drain going forever
+    dev = _ready()
+    link = dev.link
+    real = link.read
+    n0 = len(link.commands)
+    flood = bytearray()
+
+    def read(n, timeout):
+        if len(link.commands) - n0 < 2:
+            return real(n, timeout)  # the first reply is dropped: nothing there
+        while len(flood) < n:
+            flood.extend(P.encode_status((1, 2, 3), P.HOMED_ALL))
+        out = bytes(flood[:n])
+        del flood[:n]
+        return out
+
+    link.inject("drop", n=1)
+    link.read = _guarded(read)
+    r = dev.step(np.array([5.0, 5.0, 5.0]))
+    assert r.ticks == (1, 2, 3)
+    assert dev.stats.missed == 1 and dev.stats.stale <= 1
+
+
+def test_usb_error_in_an_exchange_sends_zero():
+    # a USB error (not an unplug) after the command went out used to leave that command
+    # applied: now the zero packet follows at once
+    from falconlfd.device import TransportError
+
+    dev = _ready()
+    dev.step(np.array([300.0, 300.0, 300.0]))
+
+    def fail(n, timeout):
+        raise TransportError("emulated Falcon: USB read failed (timeout)")
+
+    dev.link.read = fail
+    with pytest.raises(TransportError, match="USB read failed") as exc:
+        dev.step(np.array([300.0, 300.0, 300.0]))
+    assert dev.link.commands[-1].zero
+    assert any("zero torque was sent" in note for note in exc.value.__notes__)
+
+
+@pytest.mark.parametrize("tau", [[np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [1.0, 2.0]])
+def test_refused_command_replaces_the_previous_one_with_zero(tau):
+    # a non-finite (or short) command is never sent, but the previous torque used to stay
+    dev = _ready()
+    dev.step(np.array([300.0, 300.0, 300.0]))
+    with pytest.raises((ValueError, IndexError)):
+        dev.step(np.array(tau))
+    assert dev.link.commands[-1].zero

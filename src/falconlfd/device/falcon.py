@@ -13,7 +13,13 @@ and a clear :class:`~falconlfd.plant.PlantError`:
   without a valid reply within ``reply_timeout`` re-sends the command up to ``retries``
   times, then raises :class:`~.errors.LinkStalledError`;
 * a transport failure raises :class:`~.errors.DeviceDisconnectedError` (unplug) or
-  :class:`~.errors.TransportError`;
+  :class:`~.errors.TransportError`; any failure inside an exchange but an unplug first
+  tries to send the zero-torque packet (the exception's notes say whether it went out);
+* a command that is not three finite numbers is refused (``ValueError`` from
+  :func:`~falconlfd.units.model_to_firmware`) and zero torque is sent instead, so the
+  motors never keep the previous command;
+* one exchange takes a bounded time whatever arrives: ``reply_timeout`` per attempt even
+  when the link streams bytes that never form a packet;
 * no firmware answering and no image supplied raises :class:`~.errors.FirmwareImageError`
   that says how to supply one; a loader that does not answer raises
   :class:`~.errors.HandshakeError`.
@@ -163,7 +169,11 @@ class FalconDevice:
 
     def step(self, tau, leds: int = 0) -> Reading:
         """Send ``tau`` (3 model counts) with ``leds``; return the reading that comes back."""
-        forces = model_to_firmware(tau)
+        try:
+            forces = model_to_firmware(tau)
+        except Exception as exc:  # NaN, inf, not three numbers: the previous command must not stay
+            self._zero_after_failure(exc)
+            raise
         self._n += 1
         return self._exchange(forces, leds & LED_MASK)
 
@@ -274,23 +284,31 @@ class FalconDevice:
             raise TransportError(f"{self.name}: write failed ({exc})") from exc
 
     def _read_packet(self, timeout: float) -> bytes | None:
+        """The next valid packet within ``timeout`` (s), or None; at least one read is made.
+
+        The deadline holds whatever arrives: a link that streams garbage (or packets that
+        never complete) ends the wait like a silent one, so an exchange never hangs with
+        the last torque applied."""
         reader = self._reader
+        deadline = time.perf_counter() + timeout
+        tried = False
         if not len(reader):  # the usual case: one whole packet in one read
             chunk = self.link.read(PACKET_SIZE, timeout)
             if len(chunk) == PACKET_SIZE and is_packet(chunk):
                 return chunk
             reader.feed(chunk)
-        deadline = time.perf_counter() + timeout
+            tried = True
         p = reader.pop()
         while p is None:
             remaining = deadline - time.perf_counter()
+            if remaining <= 0 and tried:
+                break
             chunk = self.link.read(PACKET_SIZE - len(reader) if len(reader) < PACKET_SIZE else PACKET_SIZE,
                                    max(remaining, 0.0))
+            tried = True
             if chunk:
                 reader.feed(chunk)
                 p = reader.pop()
-            elif remaining <= 0:
-                break
         self.stats.malformed = reader.malformed
         return p
 
@@ -308,17 +326,24 @@ class FalconDevice:
                 self.stats.missed += 1
                 if sent > self.retries:
                     self._stalled()
-            if sent > 1:  # after a re-send a late reply may follow: keep the newest packet
+            # after a re-send a late reply may follow: keep the newest packet (at most one
+            # per extra command sent, so a link that floods packets cannot hold the cycle)
+            for _ in range(sent - 1):
                 newer = self._read_packet(0.0)
-                while newer is not None:
-                    self.stats.stale += 1
-                    p = newer
-                    newer = self._read_packet(0.0)
+                if newer is None:
+                    break
+                self.stats.stale += 1
+                p = newer
         except DeviceDisconnectedError as exc:
             raise DeviceDisconnectedError(
                 f"{self.name} is disconnected (unplugged, powered off or reset): {exc}; zero torque "
                 "could not be sent: if the motors still push, switch off the Falcon's power supply"
             ) from exc
+        except LinkStalledError:
+            raise  # _stalled() has sent zero torque already
+        except Exception as exc:  # a USB error (or a bug) after the command went out: zero it
+            self._zero_after_failure(exc)
+            raise
         self.last_command = forces
         self.stats.replies += 1
         e0, e1, e2, info = _unpack3(p)
@@ -327,6 +352,17 @@ class FalconDevice:
         t = time.perf_counter() - self._t0 if self.realtime else self._n * self.dt
         truth = self._truth() if self._truth is not None else None
         return Reading(t, (e0, e1, e2), info & BUTTONS_MASK, (info & HOMED_ALL) == HOMED_ALL, truth=truth)
+
+    def _zero_after_failure(self, exc: BaseException) -> None:
+        """Best effort: send the zero-torque packet after ``exc``; say in its notes whether it went."""
+        if not self._opened or self._closed:
+            return
+        try:
+            self._write_raw(self._zero_packet)
+            exc.add_note(f"{self.name}: zero torque was sent after this failure")
+        except Exception as zero_exc:
+            exc.add_note(f"{self.name}: zero torque could not be sent after this failure ({zero_exc}): "
+                         "if the motors still push, switch off the Falcon's power supply")
 
     def _stalled(self):
         try:
