@@ -243,3 +243,140 @@ def test_sigterm_takes_the_zero_torque_exit():
                    on_cycle=kill)
     assert_zero_after_stop(dev.link, max_tail=1)
     assert signal.getsignal(signal.SIGTERM) is before  # restored after the run
+
+
+# ---- regression tests: each pins a defect of the safety layer ---------------------------
+class Flaky:
+    """A plant around a device whose ``step`` sends the torque, then fails (as a plant can
+    fail after the command went out: a simulator leaving its reach, a driver bug)."""
+
+    def __init__(self, dev, error):
+        self.dev, self.error = dev, error
+        self.dt, self.realtime, self.name = dev.dt, dev.realtime, "flaky"
+        self.fail = False
+
+    def reset(self):
+        return self.dev.reset()
+
+    def step(self, tau, leds=0):
+        r = self.dev.step(tau, leds)
+        if self.fail:
+            raise self.error
+        return r
+
+    def write_zero(self, leds=0):
+        self.dev.write_zero(leds)
+
+    def close(self):
+        self.dev.close()
+
+
+@pytest.mark.parametrize("error", [PlantError("simulated effector left the reach"),
+                                   ZeroDivisionError("bug in the plant")])
+def test_any_plant_failure_latches_and_writes_zero(error):
+    # a PlantError used to latch without writing zero; any other exception did not even latch
+    dev = device()
+    flaky = Flaky(dev, error)
+    safe = SafePlant(flaky)
+    safe.reset()
+    safe.step(np.array([300.0, 300.0, 300.0]))
+    flaky.fail = True
+    with pytest.raises(type(error)):
+        safe.step(np.array([300.0, 300.0, 300.0]))
+    assert safe.latched is not None and safe.latched.trigger == "plant"
+    assert dev.link.commands[-1].zero
+    flaky.fail = False
+    with pytest.raises(SafetyStop, match="latched"):
+        safe.step(np.array([300.0, 300.0, 300.0]))
+    assert dev.link.commands[-1].zero
+
+
+def test_heartbeat_stop_is_not_overwritten_by_a_step_in_flight():
+    # the heartbeat may latch between step()'s look at the latch and its write: the torque
+    # of that step used to go out after the heartbeat's zero (and stay, the loop being hung)
+    dev = device(realtime=True)
+    now = [0.0]
+    safe = SafePlant(dev, SafetyLimits(watchdog=0.005), clock=lambda: now[0])
+    safe.reset()
+    now[0] += 0.001
+    safe.step(np.array([200.0, 200.0, 200.0]))
+    safe._running = True
+
+    def clock_with_heartbeat_firing():
+        # what the heartbeat thread does when it finds the loop late, at the worst moment
+        safe._latch(SafetyStop("watchdog", "no cycle for 12.0 ms (heartbeat)"))
+        safe._write_zero_quietly()
+        return now[0] + 0.001
+
+    safe._clock = clock_with_heartbeat_firing
+    n = len(dev.link.commands)
+    with pytest.raises(SafetyStop, match=r"\(watchdog\)"):
+        safe.step(np.array([200.0, 200.0, 200.0]))
+    assert all(c.zero for c in list(dev.link.commands)[n:])
+
+
+def test_heartbeat_check_decides_under_the_lock():
+    # the heartbeat finds the loop late, but a step holds the lock and refreshes the time
+    # before the heartbeat gets it: the heartbeat must decide again, not trip on stale data
+    dev = device(realtime=True)
+    now = [0.0]
+    safe = SafePlant(dev, SafetyLimits(watchdog=0.005), clock=lambda: now[0])
+    safe.reset()
+    safe.step(np.zeros(3))
+    lock = safe._lock
+
+    class StepInBetween:
+        """The lock, with a cycle arriving while the heartbeat waits for it."""
+
+        def __enter__(self):
+            if safe._last < now[0]:
+                safe._last = now[0]
+            return lock.__enter__()
+
+        def __exit__(self, *exc):
+            return lock.__exit__(*exc)
+
+    safe._lock = StepInBetween()
+    now[0] += 0.02
+    safe._heartbeat_check(0.005)
+    assert safe.latched is None
+    safe._lock = lock
+    now[0] += 0.02  # now really no cycle for 20 ms
+    safe._heartbeat_check(0.005)
+    assert safe.latched is not None and safe.latched.trigger == "watchdog"
+    assert dev.link.commands[-1].zero
+
+
+def test_a_new_wrapper_does_not_clear_a_latched_stop():
+    # run_replay(..., safety=SafetyLimits()) wraps the plant anew on every run: a stop used
+    # to vanish with the old wrapper, and the next run drove the motors again
+    dev = device()
+    safe = SafePlant(dev)
+    safe.reset()
+    with pytest.raises(SafetyStop):
+        safe.step(np.array([np.nan, 0.0, 0.0]))
+    n = len(dev.link.commands)
+    with pytest.raises(SafetyStop, match=r"\(torque\).*rearm"):
+        run_replay(dev, Constant([300.0, 300.0, 300.0]), line(HOME, HOME, T=0.1), safety=SafetyLimits())
+    again = SafePlant(dev)
+    assert again.latched is not None and again.latched.trigger == "torque"
+    with pytest.raises(SafetyStop, match="latched"):
+        again.step(np.array([300.0, 300.0, 300.0]))
+    assert all(c.zero for c in list(dev.link.commands)[n:])
+    again.rearm()  # the explicit reset, on any wrapper of the plant, clears it for all
+    assert SafePlant(dev).latched is None
+    run_replay(dev, Constant([30.0, 30.0, 30.0]), line(HOME, HOME, T=0.05), safety=SafetyLimits())
+    assert not all(c.zero for c in list(dev.link.commands)[n:])
+
+
+@pytest.mark.parametrize("tau", [np.array([500.0]), 500.0, np.full((3, 1), 500.0), [1.0, 2.0, 3.0, 4.0],
+                                 ["a", "b", "c"]])
+def test_torque_must_be_three_numbers(tau):
+    # a scalar or a (1,) array used to be broadcast to all three motors
+    dev = device()
+    safe = SafePlant(dev)
+    safe.reset()
+    safe.step(np.array([100.0, 100.0, 100.0]))
+    with pytest.raises(SafetyStop, match=r"\(torque\).*not three numbers"):
+        safe.step(tau)
+    assert dev.link.commands[-1].zero

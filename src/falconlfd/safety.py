@@ -5,7 +5,7 @@ Falcon, the USB Falcon) and implements the same protocol, in the manner of Gymna
 ``ClipAction`` wrappers. Controllers know nothing of it. On every step it
 
 * clamps each torque to :attr:`SafetyLimits.torque` (a clamp, not a trip) and trips on a
-  non-finite command;
+  command that is not three finite numbers (a scalar is never spread over the motors);
 * trips when the cycle starts later than :attr:`SafetyLimits.watchdog` after the previous
   one (real-time plants only), and, with the heartbeat thread, when no cycle comes at all;
 * trips when the grip leaves the workspace box (:data:`falconlfd.kinematics.WORKSPACE_BOX`
@@ -13,12 +13,19 @@ Falcon, the USB Falcon) and implements the same protocol, in the manner of Gymna
   the encoder ticks, warm-started), moves faster than :attr:`SafetyLimits.speed` (speed of
   successive positions, low-pass filtered), loses its homing, or when an emergency-stop
   grip button is pressed;
-* trips when the wrapped plant fails (unplug, stalled link) and when the loop reports that
-  the controller raised (:meth:`SafePlant.trip`).
+* trips when the wrapped plant fails in any way (unplug, stalled link, any exception of its
+  ``step``) and when the loop reports that the controller raised (:meth:`SafePlant.trip`).
 
 A trip *latches*: zero torque (red LED) is written at once, :class:`SafetyStop` is raised
-naming the trigger, and every later :meth:`~SafePlant.step` writes zero torque and raises
-again until :meth:`SafePlant.rearm` is called explicitly.
+naming the trigger (a failure of the plant propagates as itself), and every later
+:meth:`~SafePlant.step` writes zero torque and raises again until :meth:`SafePlant.rearm`
+is called explicitly. The latch is also recorded on the wrapped plant, so a new
+``SafePlant`` around the same plant (the loop makes one per run from a
+:class:`SafetyLimits`) starts latched: only :meth:`~SafePlant.rearm` clears a stop.
+
+The heartbeat thread and :meth:`~SafePlant.step` take the same lock to latch and to write,
+and ``step`` looks at the latch again under it just before forwarding: a torque is never
+written after the heartbeat's zero.
 
 Symbols
 -------
@@ -33,6 +40,7 @@ symbol     meaning                               shape  unit
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -52,6 +60,8 @@ TRIGGERS = ("torque", "watchdog", "workspace", "speed", "estop", "homing", "cont
             "interrupt")
 
 _LED_RED = 0x08
+#: Attribute of the wrapped plant that carries a latched stop across wrappers.
+_PLANT_LATCH = "_falconlfd_safety_latch"
 
 
 class SafetyStop(PlantError):
@@ -142,7 +152,7 @@ class SafePlant:
     Attributes
     ----------
     latched : SafetyStop or None
-        The stop in force, if any.
+        The stop in force, if any (also one latched by an earlier wrapper of ``plant``).
     position : ndarray, shape (3,)
         Grip position at the last reading (m), NaN before the first.
     speed : float
@@ -157,7 +167,7 @@ class SafePlant:
         self.dt = float(plant.dt)
         self.realtime = bool(plant.realtime)
         self.name = f"{plant.name} (safety layer)"
-        self.latched: SafetyStop | None = None
+        self.latched: SafetyStop | None = getattr(plant, _PLANT_LATCH, None)
         self._clock = clock
         self._last: float | None = None
         self._zero = np.zeros(3)
@@ -212,21 +222,31 @@ class SafePlant:
                       f"(limit {wd * 1e3:.1f} ms)")
         self._last = now
         t = self._tau
-        t[:] = tau
+        try:
+            if np.ndim(tau) != 1 or len(tau) != 3:
+                raise ValueError(f"shape {np.shape(tau)}, not (3,)")
+            t[:] = tau
+        except (ValueError, TypeError) as exc:
+            self.trip("torque", f"the torque command is not three numbers ({exc})", cause=exc)
         if not np.all(np.isfinite(t)):
             self.trip("torque", f"non-finite torque command {np.asarray(tau)!r}")
         lim = self.limits.torque
         np.clip(t, -lim, lim, out=t)
-        try:
-            with self._lock:
+        with self._lock:
+            if self.latched is not None:  # latched meanwhile (the heartbeat): only zero goes out
+                self._write_zero_quietly()
+                raise SafetyStop(self.latched.trigger, "stop latched while this cycle was prepared; "
+                                 "call rearm() to continue")
+            try:
                 r = self.plant.step(t, leds)
-        except PlantError as exc:
-            self._latch(SafetyStop("plant", str(exc)))
-            raise
-        except KeyboardInterrupt:
-            self._latch(SafetyStop("interrupt", "interrupted (Ctrl-C)"))
-            self._write_zero_quietly()
-            raise
+            except KeyboardInterrupt:
+                self._latch(SafetyStop("interrupt", "interrupted (Ctrl-C)"))
+                self._write_zero_quietly()
+                raise
+            except Exception as exc:  # unplug, stalled link, or any failure of the plant
+                self._latch(SafetyStop("plant", f"{type(exc).__name__}: {exc}"))
+                self._write_zero_quietly(exc)
+                raise
         self._check_reading(r)
         self._running = True
         return r
@@ -259,29 +279,43 @@ class SafePlant:
         raise stop from cause
 
     def rearm(self) -> None:
-        """Clear a latched stop (the explicit reset a stop needs)."""
-        self.latched = None
-        self._last = None
+        """Clear a latched stop (the explicit reset a stop needs), also on the wrapped plant."""
+        with self._lock:
+            self.latched = None
+            self._last = None
+            with contextlib.suppress(AttributeError, TypeError):
+                setattr(self.plant, _PLANT_LATCH, None)
 
     def _latch(self, stop: SafetyStop) -> None:
         self._running = False
         if self.latched is None:
             self.latched = stop
+            with contextlib.suppress(AttributeError, TypeError):  # a plant that takes no attribute
+                setattr(self.plant, _PLANT_LATCH, stop)
 
-    def _write_zero_quietly(self) -> None:
+    def _write_zero_quietly(self, failure: BaseException | None = None) -> None:
         try:
             self.write_zero(_LED_RED)
         except Exception as exc:  # the plant is failing already; keep the first error in front
-            if self.latched is not None:
-                self.latched.add_note(f"writing zero torque failed: {type(exc).__name__}: {exc}")
+            for err in (self.latched, failure):  # the stop, and the failure that caused it
+                if err is not None:
+                    err.add_note(f"writing zero torque failed: {type(exc).__name__}: {exc}")
 
     def _heartbeat(self) -> None:
         wd = float(self.limits.watchdog or 0.005)
         while not self._closed:
             time.sleep(wd / 2)
+            self._heartbeat_check(wd)
+
+    def _heartbeat_check(self, wd: float) -> None:
+        """One look of the heartbeat: latch and write zero when no cycle came for ``2 wd``."""
+        last = self._last
+        if not self._running or self.latched is not None or last is None or self._clock() - last <= 2 * wd:
+            return
+        with self._lock:  # decide again under the lock: a step may have come meanwhile
             last = self._last
             if not self._running or self.latched is not None or last is None:
-                continue
+                return
             late = self._clock() - last
             if late > 2 * wd:
                 self._latch(SafetyStop("watchdog", f"no cycle for {late * 1e3:.1f} ms "
