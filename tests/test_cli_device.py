@@ -177,3 +177,86 @@ def test_status_line(capsys):
     err = capsys.readouterr().err
     assert err.count("\r") == 3  # every 100 cycles
     assert "Hz" in err and "overruns 0" in err and "gamma_hat" in err and "x (" in err
+
+
+# ---- regression tests: each pins a defect of the device commands ------------------------
+def _capture_devices(monkeypatch, prepare=None):
+    """Let the commands open their devices as usual, but keep them (and prepare them)."""
+    import falconlfd.cli._device as D
+
+    opened = []
+    real = D._open_device
+
+    def open_device(kind, **kw):
+        plant, sim, link = real(kind, **kw)
+        if prepare is not None:
+            prepare(plant)
+        opened.append(plant)
+        return plant, sim, link
+
+    monkeypatch.setattr(D, "_open_device", open_device)
+    return opened
+
+
+def test_record_stopped_by_a_device_failure_exits_3_and_keeps_the_log(tmp_path, capsys, monkeypatch):
+    # a failure mid-recording used to end as "error:" with exit 2 (a user mistake) and lose --log
+    _capture_devices(monkeypatch, lambda dev: dev.link.schedule(2.5, "stall"))
+    out, log_path = tmp_path / "d.h5", tmp_path / "d.run.h5"
+    code, text, err = run(capsys, "record", "--device", "emulated", "-o", str(out), "--reach-duration", "2.0",
+                          "--log", str(log_path))
+    assert code == 3, err
+    assert "stopped:" in err and "link stalled" in err and "error:" not in err
+    assert RunLog.load(log_path).meta["stop_reason"] == "error: LinkStalledError"
+    demo = load_demonstration(out)  # the samples until the stop
+    assert 0.5 < demo.duration < 1.5
+
+
+def test_device_is_closed_even_if_the_terminal_fails(recorded, capsys, monkeypatch):
+    # the cleanup ended the status line first: an error there (a closed pipe) skipped
+    # plant.close(), the last zero-torque packet and the release of the device
+    from falconlfd.cli._device import StatusLine
+
+    def broken(self):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(StatusLine, "done", broken)
+    opened = _capture_devices(monkeypatch)
+    code, _, _ = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated", "--approach", "0.1",
+                     "--settle", "0", "-o", str(recorded / "pipe.h5"))
+    assert code == 1  # click's exit on a broken pipe
+    assert opened and opened[0].link.closed
+
+
+def test_replay_output_directory_is_checked_before_the_device_moves(recorded, capsys, monkeypatch):
+    # a run log in a missing directory used to fail only after the whole replay had run
+    import falconlfd.cli._device as D
+
+    def must_not_open(*args, **kw):
+        raise AssertionError("the device was opened")
+
+    monkeypatch.setattr(D, "_open_device", must_not_open)
+    code, _, err = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated",
+                       "-o", str(recorded / "missing" / "run.h5"))
+    assert code == 2 and "does not exist" in err
+
+
+def test_usb_replay_stops_its_heartbeat_thread(tmp_path, capsys, monkeypatch):
+    # the loop made a SafePlant per run and nobody closed it: its heartbeat thread polled on
+    # forever (one more per run in a long-lived process)
+    import threading
+
+    from falconlfd.device import emulated_falcon
+    from falconlfd.storage import save_trajectory
+    from falconlfd.trajectory import minimum_jerk_trajectory
+
+    monkeypatch.setattr(device_pkg, "open_falcon",
+                        lambda serial, **kw: emulated_falcon(realtime=True, homed=True, seed=0))
+    save_trajectory(minimum_jerk_trajectory((0.0, 0.0, 0.11), (0.0, 0.0, 0.11), 0.05, rate=1000.0),
+                    tmp_path / "t.h5")
+    before = set(threading.enumerate())
+    code, _, err = run(capsys, "replay", str(tmp_path / "t.h5"), "--device", "usb", "--yes",
+                       "--approach", "0", "--settle", "0", "-o", str(tmp_path / "run.h5"))
+    assert code in (0, 3), err  # 3: a loaded machine may miss the 5 ms watchdog; not the point here
+    new = set(threading.enumerate()) - before
+    left = [t for t in new if t.name == "falconlfd-heartbeat" and t.is_alive()]
+    assert not left

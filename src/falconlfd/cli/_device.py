@@ -8,6 +8,10 @@ payload estimate).
 
 Exit codes: 0 done, 1 no Falcon found (``devices``), 2 a usage or input error, 3 a run
 stopped by the safety layer or a device failure (the partial run log is still written).
+
+The commands make the :class:`~falconlfd.safety.SafePlant` themselves and close it on every
+exit path (which stops its heartbeat thread and closes the device, zero torque), also when
+writing to the terminal fails; output paths are checked before the device moves.
 """
 
 from __future__ import annotations
@@ -134,6 +138,22 @@ def _open_device(kind: str, *, serial, firmware, realtime: bool, seed: int, payl
     return dev, sim, dev.link
 
 
+def _close(plant, line: StatusLine) -> None:
+    """End the status line and close the plant; the close runs even if the terminal fails."""
+    try:
+        line.done()
+    finally:
+        plant.close()
+
+
+def _check_output_dir(path: pathlib.Path | None) -> None:
+    """Refuse an output path in a missing directory before anything moves."""
+    from ..errors import InputError
+
+    if path is not None and not path.parent.is_dir():
+        raise InputError(f"{path}: directory {path.parent} does not exist")
+
+
 def _period_line(log) -> str:
     st = log.period_stats()
     if not log.realtime:
@@ -196,11 +216,15 @@ def record(
     """Record a demonstration: the helper moves the grip; press the grip button (or Enter) to start
     and again to stop. The file grows as it goes: an interrupted session keeps its samples."""
     from ..device import hand_from_file, scripted_session
+    from ..errors import InputError
     from ..loop import run_record
-    from ..safety import SafetyLimits
+    from ..plant import PlantError
+    from ..safety import SafePlant, SafetyLimits
     from ..storage import DemonstrationRecorder
 
     kind = device.value
+    _check_output_dir(output)
+    _check_output_dir(log_path)
     hand_fn = buttons = p0 = None
     if kind == "emulated":
         path = None
@@ -210,32 +234,47 @@ def record(
         hand_fn, buttons, _ = scripted_session(duration=dur, press_at=1.0, path=path, button=button or 1,
                                                seed=seed)
         p0 = hand_fn(0.0)
-    plant, _, _ = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
-                               hand=hand_fn, buttons=buttons, p0=p0)
-    keyboard = sys.stdin.isatty()
-    start, stop = _keyboard_events(keyboard)
     limits = SafetyLimits(workspace_margin=None, speed=None, estop_buttons=0,
                           watchdog=0.02 if gravity else None, heartbeat=gravity and kind == "usb")
-    meta = {"device": plant.name, "controller": "gravity" if gravity else "zero torque"}
-    if kind == "emulated":
-        meta["emulated"] = True
-    recorder = DemonstrationRecorder(output, meta)
+    plant, _, _ = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
+                               hand=hand_fn, buttons=buttons, p0=p0)
+    safe = SafePlant(plant, limits)
     line = StatusLine(status, label="recording  ")
-    triggers = ([f"grip button {button}"] if button else []) + (["Enter"] if keyboard else [])
-    if triggers:
-        _say(f"Recording to {output}: press {' or '.join(triggers)} to start, again to stop.")
+    error = None
     try:
-        out = run_record(plant, recorder, controller="gravity" if gravity else None, duration=duration,
-                         start_button=button or None, stop_button=button or None,
-                         start=start if keyboard else None,
-                         stop=stop, wait_timeout=wait_timeout, safety=limits, on_cycle=line)
-    except KeyboardInterrupt:
-        line.done()
-        _say(f"interrupted: the samples so far are in {output}")
-        raise
+        keyboard = sys.stdin.isatty()
+        start, stop = _keyboard_events(keyboard)
+        meta = {"device": plant.name, "controller": "gravity" if gravity else "zero torque"}
+        if kind == "emulated":
+            meta["emulated"] = True
+        recorder = DemonstrationRecorder(output, meta)
+        triggers = ([f"grip button {button}"] if button else []) + (["Enter"] if keyboard else [])
+        if triggers:
+            _say(f"Recording to {output}: press {' or '.join(triggers)} to start, again to stop.")
+        try:
+            out = run_record(plant, recorder, controller="gravity" if gravity else None, duration=duration,
+                             start_button=button or None, stop_button=button or None,
+                             start=start if keyboard else None,
+                             stop=stop, wait_timeout=wait_timeout, safety=safe, on_cycle=line)
+        except KeyboardInterrupt:
+            line.done()
+            _say(f"interrupted: the samples so far are in {output}")
+            raise
+        except PlantError as exc:  # a safety stop or a device failure mid-run: exit 3, keep the log
+            error = exc
+            run_log = getattr(exc, "run_log", None)
+            if run_log is None or run_log.n == 0 or isinstance(exc, InputError):
+                raise  # it failed before the first cycle (no firmware, no device, ...): exit 2
     finally:
-        line.done()
-        plant.close()
+        _close(safe, line)
+    if error is not None:
+        if recorder.demonstration is not None:
+            typer.echo(f"recorded {recorder.n_samples} samples -> {output} (the samples until the stop)")
+        if log_path is not None:
+            run_log.save(log_path)
+            typer.echo(f"run log: {log_path}")
+        typer.echo(f"stopped: {error}", err=True)
+        raise typer.Exit(_STOPPED)
     demo = out.demonstration
     typer.echo(f"recorded {out.samples} samples ({demo.duration:.3f} s) -> {output} "
                f"(stopped by {out.stop_reason})")
@@ -312,7 +351,7 @@ def replay(
     from ..errors import InputError
     from ..loop import run_replay
     from ..plant import PlantError
-    from ..safety import SafetyLimits
+    from ..safety import SafePlant, SafetyLimits
     from ..sim import PayloadSchedule
     from ..storage import load_trajectory
     from ..units import GRAMS_PER_MASS_UNIT
@@ -329,15 +368,17 @@ def replay(
     out = output if output is not None else trajectory.with_name(trajectory.stem + ".run.h5")
     if out.resolve() == trajectory.resolve():
         raise InputError("the run log would overwrite the trajectory; choose another --output")
+    _check_output_dir(out)
+    ctrl = make_controller(controller.value)
+    # on the real Falcon a heartbeat thread also stops the motors if the loop itself hangs
+    limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop,
+                          heartbeat=kind == "usb")
     if kind == "usb" and not yes:
         typer.confirm("The Falcon will move to the start of the trajectory and follow it. Keep the area "
                       "clear; any grip button stops it. Start?", abort=True)
     plant, sim, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
                                     payload=schedule)
-    ctrl = make_controller(controller.value)
-    # on the real Falcon a heartbeat thread also stops the motors if the loop itself hangs
-    limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop,
-                          heartbeat=kind == "usb")
+    safe = SafePlant(plant, limits)
     line = StatusLine(status)
 
     def on_cycle(log, k: int) -> None:
@@ -350,7 +391,7 @@ def replay(
 
     error = None
     try:
-        log = run_replay(plant, ctrl, traj, approach=approach or None, settle=settle, safety=limits,
+        log = run_replay(plant, ctrl, traj, approach=approach or None, settle=settle, safety=safe,
                          on_cycle=on_cycle)
     except PlantError as exc:  # a safety stop or a device failure: keep what was logged
         error = exc
@@ -358,8 +399,7 @@ def replay(
         if log is None or log.n == 0 or isinstance(exc, InputError):
             raise  # it failed before the first cycle (no firmware, no device, ...): exit 2
     finally:
-        line.done()
-        plant.close()
+        _close(safe, line)
     if log is not None:
         log.meta["payload"] = schedule.schedule.describe()
         log.save(out)
