@@ -293,3 +293,32 @@ def test_interrupted_recording_keeps_its_file(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_record(dev, rec, on_cycle=cb)
     assert load_demonstration(tmp_path / "demo.h5").n_samples == 250
+
+
+# ---- regressions from the safety review ----------------------------------------------------
+def test_real_time_replay_without_approach_refuses_a_far_start():
+    # the grip rests at HOME; jumping 2 cm to the start is refused, and zero torque goes out
+    dev = emulated_falcon(seed=0, homed=True, realtime=True)
+    with pytest.raises(InputError, match=r"mm from the trajectory's start.*approach"):
+        run_replay(dev, make_controller("adaptive"), line(B, HOME, T=0.15))
+    assert dev.link.commands[-1].zero
+
+
+def test_loop_stops_the_heartbeat_of_the_safety_wrapper_it_made():
+    from falconlfd.safety import SafetyLimits
+
+    dev = emulated_falcon(seed=0, homed=True, realtime=True)
+    run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.1),
+               safety=SafetyLimits(heartbeat=True))
+    assert not [t for t in threading.enumerate() if t.name == "falconlfd-heartbeat"]
+
+
+def test_write_zero_never_raises_even_on_system_exit():
+    from falconlfd.loop._run import _write_zero
+
+    class Exiting:
+        def write_zero(self):
+            raise SystemExit(3)
+
+    err = _write_zero(Exiting())
+    assert isinstance(err, SystemExit)

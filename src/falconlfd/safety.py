@@ -185,6 +185,7 @@ class SafePlant:
         self._running = False
         self._closed = False
         self._hb: threading.Thread | None = None
+        self._hb_stop = threading.Event()
         from . import _kernels
 
         self._fk = _kernels.fk
@@ -204,7 +205,9 @@ class SafePlant:
         self._check_reading(r, first=True)
         self._running = True
         if self.limits.heartbeat and self.realtime and self._hb is None:
-            self._hb = threading.Thread(target=self._heartbeat, name="falconlfd-heartbeat", daemon=True)
+            self._hb_stop = threading.Event()
+            self._hb = threading.Thread(target=self._heartbeat, args=(self._hb_stop,),
+                                        name="falconlfd-heartbeat", daemon=True)
             self._hb.start()
         return r
 
@@ -251,13 +254,18 @@ class SafePlant:
         self._running = True
         return r
 
-    def close(self) -> None:
-        """Zero torque, stop the heartbeat and close the wrapped plant. Idempotent."""
+    def stop_heartbeat(self) -> None:
+        """Stop the heartbeat thread (if any) but keep the wrapped plant open. Idempotent."""
         self._running = False
-        self._closed = True
         hb, self._hb = self._hb, None
+        self._hb_stop.set()
         if hb is not None:
             hb.join(timeout=1.0)
+
+    def close(self) -> None:
+        """Zero torque, stop the heartbeat and close the wrapped plant. Idempotent."""
+        self._closed = True
+        self.stop_heartbeat()
         with self._lock:
             self.plant.close()
 
@@ -301,10 +309,9 @@ class SafePlant:
                 if err is not None:
                     err.add_note(f"writing zero torque failed: {type(exc).__name__}: {exc}")
 
-    def _heartbeat(self) -> None:
+    def _heartbeat(self, stop: threading.Event) -> None:
         wd = float(self.limits.watchdog or 0.005)
-        while not self._closed:
-            time.sleep(wd / 2)
+        while not self._closed and not stop.wait(wd / 2):
             self._heartbeat_check(wd)
 
     def _heartbeat_check(self, wd: float) -> None:

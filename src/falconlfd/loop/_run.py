@@ -45,7 +45,7 @@ def _write_zero(plant) -> BaseException | None:
             return None
         except KeyboardInterrupt:
             continue
-        except Exception as exc:  # reported to the caller through the log and the exception
+        except BaseException as exc:  # reported through the log and the exception (SystemExit too)
             return exc
     return KeyboardInterrupt("interrupted while writing zero torque")
 
@@ -162,9 +162,13 @@ class _Run:
     plant: Any
     log: RunLog
     stop_reason: str = "completed"
+    owns_wrapper: bool = False
 
     def finish(self, exc: BaseException | None) -> None:
         zero_err = _write_zero(self.plant)
+        if self.owns_wrapper:  # a SafePlant this loop made: stop its heartbeat, keep the device
+            with contextlib.suppress(Exception):
+                self.plant.stop_heartbeat()
         self.log._trim()
         self.log.meta["stop_reason"] = self.stop_reason if exc is None else _reason(exc)
         if exc is not None:

@@ -30,7 +30,11 @@ from ._run import (
 )
 from .runlog import PHASE_APPROACH, PHASE_RECORDING, PHASE_SETTLE, PHASE_TRAJECTORY, PHASE_WAITING, RunLog
 
-__all__ = ["run_replay", "minimum_jerk", "run_record", "Recording"]
+__all__ = ["run_replay", "minimum_jerk", "run_record", "Recording", "MAX_START_GAP"]
+
+#: Largest distance (m) between the grip and a trajectory's start that a real-time replay
+#: without an approach accepts: farther, the controller would jump to the start.
+MAX_START_GAP = 0.005
 
 
 # --------------------------------------------------------------------------------------
@@ -79,8 +83,10 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         ``reference(t) -> (x_d, xd_d, xdd_d)``.
     approach : float, optional
         If given, first move for this many seconds (minimum jerk, rest to rest) from the
-        grip's position at reset to ``trajectory.start``. Rows of the approach have phase
-        :data:`PHASE_APPROACH` and times ``t < trajectory.t[0]``.
+        grip's position at reset to ``trajectory.start``. Without it, a real-time plant
+        refuses to start when the grip is more than :data:`MAX_START_GAP` from the start.
+        Rows of the approach have phase :data:`PHASE_APPROACH` and times
+        ``t < trajectory.t[0]``.
     settle : float
         Extra seconds holding the end point after the trajectory (phase :data:`PHASE_SETTLE`).
     safety : SafetyLimits or SafePlant, optional
@@ -110,7 +116,9 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         raise InputError(f"approach must be a positive duration in seconds or None, got {approach!r}")
     if not (math.isfinite(settle) and settle >= 0):
         raise InputError(f"settle must be a non-negative duration in seconds, got {settle!r}")
-    plant = _wrap_safety(plant, safety)
+    wrapped = _wrap_safety(plant, safety)
+    owns_wrapper = wrapped is not plant and wrapped is not safety
+    plant = wrapped
     dt = float(plant.dt)
     t_start = float(np.asarray(trajectory.t)[0])
     duration = float(trajectory.duration)
@@ -122,7 +130,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         "mode": "replay", "plant": plant.name, "controller": getattr(controller, "name", "?"),
         "approach": float(approach or 0.0), "settle": float(settle)})
     log.start_index = n_app
-    run = _Run(plant, log)
+    run = _Run(plant, log, owns_wrapper=owns_wrapper)
     should_stop = _as_stop(stop)
     p_goal = np.asarray(trajectory.start, dtype=float).reshape(3)
     ref = (np.empty(3), np.empty(3), np.empty(3))
@@ -146,6 +154,12 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                 raise PlantError(f"{plant.name}: forward kinematics failed at the first reading "
                                  f"(ticks {r.ticks})")
             log.meta["p0"] = repr(tuple(float(v) for v in p0))
+            gap = float(np.linalg.norm(p0 - p_goal))
+            if approach is None and plant.realtime and gap > MAX_START_GAP:
+                raise InputError(
+                    f"{plant.name}: the grip is {gap * 1e3:.1f} mm from the trajectory's start; without "
+                    f"an approach the controller would jump there (limit {MAX_START_GAP * 1e3:.0f} mm): "
+                    "replay with an approach (for example approach=2.0 s)")
             tau = None
             wall0 = pacer.start()
             prev = wall0
@@ -259,13 +273,15 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"limit must be a positive number of seconds, got {limit!r}")
     ctrl = _make_record_controller(controller)
-    plant = _wrap_safety(plant, safety)
+    wrapped = _wrap_safety(plant, safety)
+    owns_wrapper = wrapped is not plant and wrapped is not safety
+    plant = wrapped
     dt = float(plant.dt)
     est = min(duration if duration else 60.0, limit) + (wait_timeout if wait_timeout else 10.0)
     log = RunLog(int(est / dt) + 16, dt, plant.realtime, meta={
         "mode": "record", "plant": plant.name,
         "controller": getattr(ctrl, "name", "zero torque") if ctrl is not None else "zero torque"})
-    run = _Run(plant, log)
+    run = _Run(plant, log, owns_wrapper=owns_wrapper)
     start_now = _as_stop(start) if start is not None else (lambda: start_button is None)
     should_stop = _as_stop(stop)
     n_rec_max = int(round(min(duration, limit) / dt)) if duration else int(round(limit / dt))
