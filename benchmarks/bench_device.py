@@ -55,8 +55,9 @@ class _Echo:
 
 
 def _realtime_run(seconds: float, spin: float):
-    dev = emulated_falcon(seed=0, homed=True, realtime=True)
-    traj = _line((0.0, -0.03, 0.11), (0.0, 0.03, 0.13), seconds - 0.5)
+    start = (0.0, -0.03, 0.11)
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, link_options={"p0": start})
+    traj = _line(start, (0.0, 0.03, 0.13), seconds - 0.5)
     # the watchdog is off here: this measures the schedule, it does not stop at the first late cycle
     log = run_replay(dev, make_controller("adaptive"), traj, settle=0.5, safety=SafetyLimits(watchdog=None),
                      spin=spin)
