@@ -156,7 +156,7 @@ def test_computed_torque_holds_nominal_mass_and_state_is_inspectable():
     np.testing.assert_array_equal(c.state.tau, tau)
     g = make_controller("gravity")
     g.reset(r)
-    np.testing.assert_allclose(g.step(r), dyn.joint_torque(c.state.x, Z, Z) - 0.0, rtol=1e-3)
+    np.testing.assert_allclose(g.step(r), dyn.joint_torque(c.state.x, Z, Z), rtol=1e-3)
 
 
 def test_friction_compensation_does_not_chatter_at_rest():

@@ -39,8 +39,8 @@ ESTIMATORS = ("foaw", "difference", "exact")
 def foaw_update(buf_t, buf_q, n_filled, t, q, d, out):
     """Push sample (t, q) into the history and write the FOAW velocity into ``out``.
 
-    ``buf_t`` (N,) and ``buf_q`` (N, 3) hold the history newest first (index 0), times
-    stored relative to nothing in particular; ``n_filled`` is how many entries are valid.
+    ``buf_t`` (N,) and ``buf_q`` (N, 3) hold the history newest first (index 0), as
+    measured; ``n_filled`` is how many entries are valid.
     Returns the new ``n_filled``. The least-squares sums grow one sample at a time, so
     each window costs one pass of the residual check.
     """

@@ -33,7 +33,7 @@ import math
 import pathlib
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -132,7 +132,6 @@ class ControllerRun:
     name: str
     log: Any
     metrics: dict[str, Any]
-    wall_s: float
 
 
 @dataclass
@@ -290,8 +289,8 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
 
         tw = time.perf_counter()
         log = run_replay(sim, ctrl, traj, approach=None, settle=scenario.settle, on_cycle=cb)
-        wall = time.perf_counter() - tw
-        runs[name] = ControllerRun(name, log, _metrics(name, log, scenario, sim.true_params.m), wall)
+        timings[f"replay_{name}"] = time.perf_counter() - tw
+        runs[name] = ControllerRun(name, log, _metrics(name, log, scenario, sim.true_params.m))
     timings["simulations"] = time.perf_counter() - t_sim
     timings["simulated_time_per_controller"] = float(traj.duration + scenario.settle)
     result = ExperimentResult(scenario, demo, truth, traj, runs, timings, m_true=sim.true_params.m,
@@ -362,14 +361,6 @@ def summary_rows(result: ExperimentResult) -> list[list[str]]:
             ", ".join(f"{100 * e:.1f}" for e in phase) if phase else "-",
         ])
     return rows
-
-
-def scenario_from_options(base: Scenario | None = None, *, sim_overrides: dict | None = None,
-                          **overrides) -> Scenario:
-    """A scenario with some fields (and some SimConfig fields) replaced; validates."""
-    base = base or Scenario()
-    sim = replace(base.sim, **(sim_overrides or {}))
-    return replace(base, sim=sim, **overrides)
 
 
 def controllers_from_text(text: str) -> tuple[str, ...]:

@@ -44,6 +44,19 @@ def _mark(ax, events):
         ax.text(t, 1.0, f" {label}", transform=ax.get_xaxis_transform(), va="top", fontsize=7, color="0.4")
 
 
+def _finish_time_plot(plt, fig, ax, events, ylabel: str, title: str, path: pathlib.Path) -> pathlib.Path:
+    """Event marks, labels, grid and legend of a plot over time; save it and close the figure."""
+    _mark(ax, events)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    saved = _save(fig, path)
+    plt.close(fig)
+    return saved
+
+
 def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, m_bar: float,
                   m_true: float | None = None, events=()) -> list[pathlib.Path]:
     """Write ``positions_velocities.png``, ``paths_3d.png``, ``s_norm.png`` and
@@ -115,14 +128,8 @@ def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, 
             continue
         c, ls = _STYLE.get(name, (None, "-"))
         ax.plot(np.asarray(log.t)[sl], np.linalg.norm(s, axis=1) * 1e3, color=c, lw=1.0, label=name)
-    _mark(ax, events)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("|s| (mm/s)")
-    ax.set_title("Error module |s| = |e_dot + Lambda e|")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    files.append(_save(fig, out / "s_norm.png"))
-    plt.close(fig)
+    files.append(_finish_time_plot(plt, fig, ax, events, "|s| (mm/s)",
+                                   "Error module |s| = |e_dot + Lambda e|", out / "s_norm.png"))
 
     # Fig. 6: payload estimate gamma_hat and the true gamma
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -140,14 +147,8 @@ def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, 
             ax.plot(t, (m_true + np.asarray(payload)[sl]) / m_bar, "k-", lw=1.0, alpha=0.7,
                     label="true gamma = m / m_bar")
             drawn_truth = True
-    _mark(ax, events)
     ax.set_ylim(-0.05, 1.05)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("gamma")
-    ax.set_title("Payload estimate (gamma_hat = m_hat / m_bar)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    files.append(_save(fig, out / "payload_estimate.png"))
-    plt.close(fig)
+    title = "Payload estimate (gamma_hat = m_hat / m_bar)"
+    files.append(_finish_time_plot(plt, fig, ax, events, "gamma", title, out / "payload_estimate.png"))
     return files
 

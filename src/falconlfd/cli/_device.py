@@ -24,6 +24,7 @@ from typing import Annotated
 
 import typer
 
+from ..errors import InputError
 from . import app
 
 
@@ -148,7 +149,6 @@ def _close(plant, line: StatusLine) -> None:
 
 def _check_output_dir(path: pathlib.Path | None) -> None:
     """Refuse an output path in a missing directory before anything moves."""
-    from ..errors import InputError
 
     if path is not None and not path.parent.is_dir():
         raise InputError(f"{path}: directory {path.parent} does not exist")
@@ -164,6 +164,15 @@ def _period_line(log) -> str:
 
 
 # --------------------------------------------------------------------------------------
+def _partial_log(exc: BaseException):
+    """The run log a mid-run failure carries; re-raise ``exc`` (exit 2) when it failed before
+    the first cycle (no firmware, no device, a refused start...). Call inside ``except``."""
+    log = getattr(exc, "run_log", None)
+    if log is None or log.n == 0 or isinstance(exc, InputError):
+        raise exc
+    return log
+
+
 @app.command()
 def devices() -> None:
     """List the Falcons on USB (serial, bus location), or say why none is visible."""
@@ -216,7 +225,6 @@ def record(
     """Record a demonstration: the helper moves the grip; press the grip button (or Enter) to start
     and again to stop. The file grows as it goes: an interrupted session keeps its samples."""
     from ..device import hand_from_file, scripted_session
-    from ..errors import InputError
     from ..loop import run_record
     from ..plant import PlantError
     from ..safety import SafePlant, SafetyLimits
@@ -262,9 +270,7 @@ def record(
             raise
         except PlantError as exc:  # a safety stop or a device failure mid-run: exit 3, keep the log
             error = exc
-            run_log = getattr(exc, "run_log", None)
-            if run_log is None or run_log.n == 0 or isinstance(exc, InputError):
-                raise  # it failed before the first cycle (no firmware, no device, ...): exit 2
+            run_log = _partial_log(exc)
     finally:
         _close(safe, line)
     if error is not None:
@@ -298,7 +304,6 @@ class _TrajectoryClock:
 
 def _parse_faults(faults: list[str]) -> list[tuple[float, str]]:
     from ..device.emulated import FAULTS
-    from ..errors import InputError
 
     out = []
     for text in faults:
@@ -348,7 +353,6 @@ def replay(
     import numpy as np
 
     from ..control import make_controller
-    from ..errors import InputError
     from ..loop import run_replay
     from ..plant import PlantError
     from ..safety import SafePlant, SafetyLimits
@@ -395,9 +399,7 @@ def replay(
                          on_cycle=on_cycle)
     except PlantError as exc:  # a safety stop or a device failure: keep what was logged
         error = exc
-        log = getattr(exc, "run_log", None)
-        if log is None or log.n == 0 or isinstance(exc, InputError):
-            raise  # it failed before the first cycle (no firmware, no device, ...): exit 2
+        log = _partial_log(exc)
     finally:
         _close(safe, line)
     if log is not None:

@@ -45,9 +45,6 @@ class ControllerState:
         Payload estimate in [0, 1] (m_hat = gamma_hat m_bar); NaN if not adaptive.
     m_hat : float
         Mass used by the controller (count s^2/m^2).
-    V : float
-        Lyapunov function 1/2 s^T M_x s + 1/2 k gamma_tilde^2 when the true mass is known
-        to the caller (simulation tests); NaN otherwise.
     """
 
     t: float = 0.0
