@@ -2,7 +2,9 @@
 
 Each group of commands lives in its own module and registers itself on :data:`app`.
 User mistakes (a :class:`~falconlfd.errors.FalconError` or ``OSError`` about a file)
-print one clear line and exit with code 2; typer's own usage errors also exit 2.
+print one clear line and exit with code 2; typer's own usage errors also exit 2. Ctrl-C,
+SIGTERM and SIGHUP end a command cleanly with exit code 130, 143 or 129. What every command
+shares (output checks, ``--force``, range-checked options) is in :mod:`._common`.
 """
 
 from __future__ import annotations
@@ -41,17 +43,24 @@ from . import _fit  # noqa: E402,F401  (fit, show, export, recover; a block of i
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user mistakes into exit code 2 without a traceback."""
+    from ._common import _SIGNAL_CODES, handle_signals, last_signal, signal_exit_code
+
     try:
-        app(args=argv, prog_name="falconlfd")  # standalone: usage errors exit 2 by themselves
+        with handle_signals():  # SIGTERM, SIGHUP: the same clean exit as Ctrl-C
+            app(args=argv, prog_name="falconlfd")  # standalone: usage errors exit 2 by themselves
     except SystemExit as exc:
         code = exc.code
-        return code if isinstance(code, int) else (0 if code is None else 2)
+        code = code if isinstance(code, int) else (0 if code is None else 2)
+        if code == 130 and last_signal["name"] in _SIGNAL_CODES:  # typer turns every interrupt into 130
+            code = _SIGNAL_CODES[last_signal["name"]]
+        return code
     except (FalconError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         return 2
-    except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        return 130
+    except KeyboardInterrupt as exc:
+        code = signal_exit_code(exc)
+        typer.echo("interrupted" + ("" if code == 130 else f" ({exc})"), err=True)
+        return code
     return 0
 
 
