@@ -69,7 +69,8 @@ def minimum_jerk(p0: np.ndarray, p1: np.ndarray, T: float, t: float,
 
 def run_replay(plant: Plant, controller, trajectory, *, approach: float | None = None,
                settle: float = 0.0, safety=None, on_cycle: Callable[[RunLog, int], None] | None = None,
-               stop=None, realtime_priority: int | None = 10, spin: float = SPIN) -> RunLog:
+               stop=None, realtime_priority: int | None = 10, spin: float = SPIN,
+               time_scale=None, max_duration: float | None = None) -> RunLog:
     """Follow ``trajectory`` with ``controller`` on ``plant``; return the log of every cycle.
 
     Parameters
@@ -99,12 +100,23 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         SCHED_FIFO priority tried for real-time plants (best effort); None to skip.
     spin : float
         Busy-wait lead before each deadline (s), real-time plants only.
+    time_scale : TimeScale, optional
+        Replay through this clock (:class:`falconlfd.timescale.TimeScale`): each trajectory
+        row advances it by ``dt`` and takes the reference at its ``tau`` by the chain rule,
+        so whoever holds it (a play mode, the impedance controller) pauses and resumes the
+        replay. The trajectory phase ends when ``tau`` reaches the trajectory's end. Its
+        ``tau`` is set to ``trajectory.t[0]`` when the trajectory phase begins.
+    max_duration : float, optional
+        With ``time_scale``: the longest the trajectory phase may last (s) before the run
+        stops with ``meta["stop_reason"] == "time limit"``; default ``10 * duration / rate +
+        60``.
 
     Returns
     -------
     RunLog
         ``log.t`` is the trajectory's time on the trajectory rows (``log.start_index`` is the
-        first of them), so ``log.x`` compares directly with the trajectory at ``log.t``.
+        first of them), so ``log.x`` compares directly with the trajectory at ``log.t``
+        (with ``time_scale``, ``log.t`` is ``tau``; ``log.plant_t`` is the plant's time).
 
     Raises
     ------
@@ -125,6 +137,13 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     n_app = int(round(approach / dt)) if approach else 0
     n_traj = int(math.floor(duration / dt + 1e-9)) + 1
     n_settle = int(round(settle / dt))
+    if time_scale is not None:
+        if max_duration is None:
+            max_duration = 10.0 * duration / time_scale.rate + 60.0
+        if not (math.isfinite(max_duration) and max_duration > 0):
+            raise InputError(f"max_duration must be a positive duration in seconds, got {max_duration!r}")
+        n_traj = int(math.floor(max_duration / dt + 1e-9)) + 1
+        t_end = t_start + duration
     n = n_app + n_traj + n_settle
     log = RunLog(n, dt, plant.realtime, meta={
         "mode": "replay", "plant": plant.name, "controller": getattr(controller, "name", "?"),
@@ -161,6 +180,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                     f"an approach the controller would jump there (limit {MAX_START_GAP * 1e3:.0f} mm): "
                     "replay with an approach (for example approach=2.0 s)")
             tau = None
+            k_end = -1  # time-scaled: the row at which tau reached the end
             wall0 = pacer.start()
             prev = wall0
             for k in range(n):
@@ -176,10 +196,25 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                     minimum_jerk(p0, p_goal, n_app * dt, k * dt, ref)
                     x_d, xd_d, xdd_d = ref
                     log.phase[k] = PHASE_APPROACH
-                else:
+                elif time_scale is None:
                     t_k = t_start + (k - n_app) * dt
                     x_d, xd_d, xdd_d = trajectory.reference(t_k)
                     log.phase[k] = PHASE_TRAJECTORY if k < n_app + n_traj else PHASE_SETTLE
+                else:  # time-scaled: rows until tau reaches the end, then the settle rows
+                    if k == n_app:
+                        time_scale.tau = t_start
+                    elif k_end < 0:
+                        time_scale.advance(dt)
+                    if k_end < 0:
+                        t_k = min(time_scale.tau, t_end)
+                        x_d, xd_d, xdd_d = time_scale.reference(trajectory)
+                        log.phase[k] = PHASE_TRAJECTORY
+                        if time_scale.tau >= t_end:
+                            k_end = k
+                    else:
+                        t_k = t_end
+                        x_d, xd_d, xdd_d = trajectory.reference(t_end)
+                        log.phase[k] = PHASE_SETTLE
                 tau = _controller_step(plant, controller, r, x_d, xd_d, xdd_d)
                 log.t[k] = t_k
                 log.x_d[k] = x_d
@@ -192,6 +227,12 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                 if should_stop():
                     run.stop_reason = "stop"
                     break
+                if time_scale is not None:
+                    if k_end >= 0 and k >= k_end + n_settle:
+                        break
+                    if k_end < 0 and k == n - n_settle - 1:
+                        run.stop_reason = "time limit"
+                        break
         except BaseException as exc:
             exc_out = exc
             raise
