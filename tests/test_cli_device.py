@@ -90,6 +90,20 @@ def test_replay_sim_pd(recorded, capsys):
     assert RunLog.load(recorded / "pd.h5").meta["controller"] == "pd"
 
 
+def test_replay_mujoco_adaptive_with_payload(recorded, capsys):
+    pytest.importorskip("mujoco")
+    out = recorded / "mj.h5"
+    code, text, _ = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "mujoco", "--payload",
+                        "+40g@0.5", "-o", str(out), "--approach", "0.5")
+    assert code == 0, text
+    log = RunLog.load(out)
+    assert log.meta["plant"].startswith("MuJoCo Falcon")
+    rows = log.phase == PHASE_TRAJECTORY
+    traj = load_trajectory(recorded / "traj.h5")
+    assert np.linalg.norm(log.truth_x[rows] - traj.x, axis=1).max() < 5e-3
+    assert log.gamma_hat[-1] > log.gamma_hat[log.start_index]
+
+
 def test_replay_fault_ends_in_a_clear_message(recorded, capsys):
     out = recorded / "stall.h5"
     code, text, err = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated",

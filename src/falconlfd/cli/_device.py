@@ -32,6 +32,7 @@ class DeviceKind(enum.StrEnum):
     usb = "usb"
     emulated = "emulated"
     sim = "sim"
+    mujoco = "mujoco"
 
 
 class RecordDevice(enum.StrEnum):
@@ -129,6 +130,11 @@ def _open_device(kind: str, *, serial, firmware, realtime: bool, seed: int, payl
 
         dev = open_falcon(serial, firmware=firmware, notify=_say)
         return dev, None, None
+    if kind == "mujoco":
+        from ..mujoco_plant import MujocoFalcon
+
+        plant = MujocoFalcon(payload=payload, seed=seed)
+        return plant, plant, None
     sim = FalconSimulator(payload=payload, seed=seed)
     if kind == "sim":
         return sim, sim, None
@@ -321,11 +327,12 @@ def _parse_faults(faults: list[str]) -> list[tuple[float, str]]:
 @app.command()
 def replay(
     trajectory: Annotated[pathlib.Path, typer.Argument(help="Trajectory file (HDF5, from `falconlfd fit`).")],
-    device: Annotated[DeviceKind, typer.Option(help="usb, emulated or sim.")] = DeviceKind.sim,
+    device: Annotated[DeviceKind, typer.Option(help="usb, emulated, sim or mujoco (the closed-chain "
+                                               "MuJoCo plant).")] = DeviceKind.sim,
     controller: Annotated[ReplayController, typer.Option(help="Tracking controller.")]
     = ReplayController.adaptive,
     payload: Annotated[str, typer.Option(
-        help="emulated/sim: payload schedule, grams at seconds from the trajectory start, "
+        help="emulated/sim/mujoco: payload schedule, grams at seconds from the trajectory start, "
              "e.g. '+40g@1.5,-40g@5'.")] = "none",
     output: Annotated[pathlib.Path | None, typer.Option("-o", "--output",
                       help="Run log to write (default: TRAJECTORY with suffix .run.h5).")] = None,
@@ -422,7 +429,8 @@ def replay(
         t0 = float(traj.t[0])
         events = [(t0 + t, f"{dm * GRAMS_PER_MASS_UNIT:+.0f} g") for t, dm in schedule.schedule.events]
         files = paper_figures(traj, {controller.value: log}, fig_dir, m_bar=getattr(ctrl, "m_bar", 972.0),
-                              m_true=sim.true_params.m if sim is not None else None, events=events)
+                              m_true=sim.true_params.m if hasattr(sim, "true_params") else None,
+                              events=events)
         typer.echo(f"figures: {', '.join(str(f) for f in files)}")
     if error is not None:
         typer.echo(f"stopped: {error}", err=True)
