@@ -155,3 +155,23 @@ def test_cartesian_model_kernel_matches_numpy(points, compiled):
         for got, want in zip((M, S, D, G), ref, strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-8)
     assert not kern(np.array([0.0, 0.0, 0.3]), v, dyn.params_vector(P), 700.0, M, S, D, G)
+
+
+def test_params_vector_has_one_documented_order():
+    # regression: params_vector packed (c_m, c_I, c_d, c_s) while PARAMETER_NAMES says c_s, c_d
+    from falconlfd import _kernels as K
+
+    P = dyn.DynamicParameters(c_m=-190.0, c_I=5.0, c_d=30.0, c_s=100.0, m=500.0, g=9.8)
+    vec = dyn.params_vector(P)
+    assert vec.shape == (K.P_SIZE,)
+    np.testing.assert_array_equal(vec[:5], P.theta())
+    for name, index in zip(dyn.PARAMETER_NAMES, (K.P_CM, K.P_CI, K.P_CS, K.P_CD, K.P_M), strict=True):
+        assert vec[index] == getattr(P, name)
+    assert vec[K.P_G] == 9.8 and vec[K.P_VARPHI] == P.varphi
+    np.testing.assert_allclose(vec[K.P_SINPHI:K.P_SINPHI + 3], np.sin(P.phi), rtol=0, atol=0)
+    # the kernel model with c_s and c_d swapped in the parameters must differ (friction, damping)
+    p, v = np.array([0.01, 0.0, 0.11]), np.array([0.05, -0.1, 0.02])
+    a = dyn.cartesian_model(p, v, P)
+    b = dyn._cartesian_model_numpy(p, v, P)
+    for got, want in zip(a, b, strict=True):
+        assert np.linalg.norm(got - want) <= 1e-11 * max(1.0, np.linalg.norm(want))

@@ -21,7 +21,12 @@ import numpy as np
 
 from .geometry import _A, _B, _C, _CP, _DE, _F, _R, _S, _SINGULAR, _SP
 
-__all__ = ["JIT", "leg", "ik_jac", "ik_jac_jdot", "jdot", "solve3", "solve3T", "fk"]
+__all__ = [
+    "JIT", "leg", "ik_jac", "ik_jac_jdot", "jdot", "solve3", "solve3T", "fk",
+    "ik_point", "jac_point", "jdot_point", "ik_jac_jdot_point", "fk_point",
+    "ik_batch", "jac_batch", "ik_jac_batch", "jdot_batch", "cartesian_model", "cartesian_model_point",
+    "P_CM", "P_CI", "P_CS", "P_CD", "P_M", "P_G", "P_SINPHI", "P_VARPHI", "P_SIZE",
+]
 
 
 def _identity(fn):
@@ -43,6 +48,28 @@ if os.environ.get("FALCONLFD_JIT", "1") != "0":
 
 _CP0, _CP1, _CP2 = _CP
 _SP0, _SP1, _SP2 = _SP
+
+# The parameter vector ``P`` of the kernels, :func:`falconlfd.dynamics.params_vector`: first
+# the regressor's theta in the order of :data:`falconlfd.dynamics.PARAMETER_NAMES`, then the
+# constants the model needs. Kernels index ``P`` only through these names.
+#: c_m, input-link gravity coefficient (count).
+P_CM = 0
+#: c_I, actuator and link inertia (count s^2/rad).
+P_CI = 1
+#: c_s, dry (Coulomb) friction (count).
+P_CS = 2
+#: c_d, viscous damping (count s/rad).
+P_CD = 3
+#: m, effector mass parameter (count s^2/m^2).
+P_M = 4
+#: g, gravitational acceleration (m/s^2); the model's vector is [0, g, 0].
+P_G = 5
+#: sin(phi_i) of legs 1..3 at P_SINPHI, P_SINPHI + 1, P_SINPHI + 2.
+P_SINPHI = 6
+#: varphi, offset angle of the input link's centre of mass (rad).
+P_VARPHI = 9
+#: Length of ``P``.
+P_SIZE = 10
 
 
 @jit
@@ -261,14 +288,147 @@ def fk(q0, q1, q2, x, y, z, tol, max_iter, max_halvings, p, J):
     return max_iter, res, False
 
 
+# --------------------------------------------------------------------------------------
+# the public functions' fast path (falconlfd.kinematics, falconlfd.dynamics)
+#
+# These take whole arrays, check that the input is finite and report failure by their
+# return value; the public function then reruns its numpy path, which raises the error
+# (so a kernel never has to format one). Outputs go into caller-owned arrays.
+@jit
+def _finite3(x, y, z):
+    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+
+
+@jit
+def ik_point(p, q):
+    """IK of the point ``p`` (3,) into ``q`` (3,); False if non-finite or out of reach."""
+    x, y, z = p[0], p[1], p[2]
+    if not _finite3(x, y, z):
+        return False
+    ok0, t0, _, _, _, _, _, _, _ = leg(x, y, z, _CP0, _SP0)
+    ok1, t1, _, _, _, _, _, _, _ = leg(x, y, z, _CP1, _SP1)
+    ok2, t2, _, _, _, _, _, _, _ = leg(x, y, z, _CP2, _SP2)
+    if not (ok0 and ok1 and ok2 and _finite3(t0, t1, t2)):
+        return False
+    q[0] = t0
+    q[1] = t1
+    q[2] = t2
+    return True
+
+
+@jit
+def _jac3(x, y, z, J):
+    ok0, t0, _, _, c2, s2, c3, s3, D = leg(x, y, z, _CP0, _SP0)
+    if not ok0:
+        return False
+    _jrow(c2, s2, c3, s3, D, _CP0, _SP0, J, 0)
+    ok1, t1, _, _, c2, s2, c3, s3, D = leg(x, y, z, _CP1, _SP1)
+    if not ok1:
+        return False
+    _jrow(c2, s2, c3, s3, D, _CP1, _SP1, J, 1)
+    ok2, t2, _, _, c2, s2, c3, s3, D = leg(x, y, z, _CP2, _SP2)
+    if not ok2:
+        return False
+    _jrow(c2, s2, c3, s3, D, _CP2, _SP2, J, 2)
+    return _finite3(t0, t1, t2)
+
+
+@jit
+def jac_point(p, J):
+    """Jacobian at ``p`` (3,) into ``J`` (3, 3); False if non-finite or out of reach."""
+    x, y, z = p[0], p[1], p[2]
+    return _finite3(x, y, z) and _jac3(x, y, z, J)
+
+
+@jit
+def jdot_point(p, v, Jd):
+    """J_dot at ``(p, v)`` into ``Jd`` (3, 3); False if non-finite or out of reach."""
+    x, y, z = p[0], p[1], p[2]
+    xd, yd, zd = v[0], v[1], v[2]
+    if not (_finite3(x, y, z) and _finite3(xd, yd, zd)):
+        return False
+    q = np.empty(3)
+    J = np.empty((3, 3))
+    return ik_jac_jdot(x, y, z, xd, yd, zd, q, J, Jd) and _finite3(q[0], q[1], q[2])
+
+
+@jit
+def ik_jac_jdot_point(p, v, q, J, Jd):
+    """IK, J and J_dot at ``(p, v)`` into ``q``, ``J``, ``Jd``; False if non-finite or out of reach."""
+    x, y, z = p[0], p[1], p[2]
+    xd, yd, zd = v[0], v[1], v[2]
+    if not (_finite3(x, y, z) and _finite3(xd, yd, zd)):
+        return False
+    return ik_jac_jdot(x, y, z, xd, yd, zd, q, J, Jd) and _finite3(q[0], q[1], q[2])
+
+
+@jit
+def fk_point(q, guess, tol, max_iter, max_halvings, p):
+    """:func:`fk` from ``guess`` (3,) into ``p`` (3,): True only if finite input converged."""
+    if not (_finite3(q[0], q[1], q[2]) and _finite3(guess[0], guess[1], guess[2])):
+        return False
+    J = np.empty((3, 3))
+    it, res, ok = fk(q[0], q[1], q[2], guess[0], guess[1], guess[2], tol, max_iter, max_halvings, p, J)
+    return ok
+
+
+@jit
+def ik_batch(P, Q):
+    """IK of each row of ``P`` (n, 3) into ``Q`` (n, 3); the number of rows that failed
+    (non-finite or out of reach; their rows are left undefined)."""
+    bad = 0
+    for n in range(P.shape[0]):
+        x, y, z = P[n, 0], P[n, 1], P[n, 2]
+        ok0, t0, _, _, _, _, _, _, _ = leg(x, y, z, _CP0, _SP0)
+        ok1, t1, _, _, _, _, _, _, _ = leg(x, y, z, _CP1, _SP1)
+        ok2, t2, _, _, _, _, _, _, _ = leg(x, y, z, _CP2, _SP2)
+        if ok0 and ok1 and ok2 and _finite3(x, y, z) and _finite3(t0, t1, t2):
+            Q[n, 0] = t0
+            Q[n, 1] = t1
+            Q[n, 2] = t2
+        else:
+            bad += 1
+    return bad
+
+
+@jit
+def jac_batch(P, JJ):
+    """Jacobian at each row of ``P`` (n, 3) into ``JJ`` (n, 3, 3); the number of rows that failed."""
+    bad = 0
+    for n in range(P.shape[0]):
+        x, y, z = P[n, 0], P[n, 1], P[n, 2]
+        if not (_finite3(x, y, z) and _jac3(x, y, z, JJ[n])):
+            bad += 1
+    return bad
+
+
 @jit
 def ik_jac_batch(P, Q, JJ):
     """IK and Jacobian for each row of ``P`` (n, 3) into ``Q`` (n, 3) and ``JJ`` (n, 3, 3).
 
-    Returns the number of points out of reach (their rows are left undefined)."""
+    Returns the number of rows that failed (non-finite or out of reach; left undefined)."""
     bad = 0
     for n in range(P.shape[0]):
-        if not ik_jac(P[n, 0], P[n, 1], P[n, 2], Q[n], JJ[n]):
+        x, y, z = P[n, 0], P[n, 1], P[n, 2]
+        if not (_finite3(x, y, z) and ik_jac(x, y, z, Q[n], JJ[n]) and _finite3(Q[n, 0], Q[n, 1], Q[n, 2])):
+            bad += 1
+    return bad
+
+
+@jit
+def jdot_batch(P, V, JD):
+    """J_dot at each row of ``P`` (n, 3) with the velocities ``V`` (n, 3) or (1, 3) into
+    ``JD`` (n, 3, 3); the number of rows that failed."""
+    q = np.empty(3)
+    J = np.empty((3, 3))
+    bad = 0
+    one = V.shape[0] == 1
+    for n in range(P.shape[0]):
+        x, y, z = P[n, 0], P[n, 1], P[n, 2]
+        r = 0 if one else n
+        xd, yd, zd = V[r, 0], V[r, 1], V[r, 2]
+        if not (_finite3(x, y, z) and _finite3(xd, yd, zd)
+                and ik_jac_jdot(x, y, z, xd, yd, zd, q, J, JD[n]) and _finite3(q[0], q[1], q[2])):
             bad += 1
     return bad
 
@@ -285,11 +445,11 @@ def cartesian_model(x, v, P, m, M, S, D, G):
     Jd = np.empty((3, 3))
     if not ik_jac_jdot(x[0], x[1], x[2], v[0], v[1], v[2], q, J, Jd):
         return False
-    c_m, c_I, c_d, c_s = P[0], P[1], P[2], P[3]
+    c_m, c_I, c_s, c_d = P[P_CM], P[P_CI], P[P_CS], P[P_CD]
     b = np.empty(3)
     sg = np.empty(3)
     for i in range(3):
-        b[i] = P[6 + i] * math.sin(q[i] + P[9])
+        b[i] = P[P_SINPHI + i] * math.sin(q[i] + P[P_VARPHI])
         w = J[i, 0] * v[0] + J[i, 1] * v[1] + J[i, 2] * v[2]
         sg[i] = 1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0)
     for i in range(3):
@@ -300,5 +460,13 @@ def cartesian_model(x, v, P, m, M, S, D, G):
         M[i, i] += m
         D[i] = c_s * (J[0, i] * sg[0] + J[1, i] * sg[1] + J[2, i] * sg[2])
         G[i] = c_m * (J[0, i] * b[0] + J[1, i] * b[1] + J[2, i] * b[2])
-    G[1] += m * P[5]
+    G[1] += m * P[P_G]
     return True
+
+
+@jit
+def cartesian_model_point(p, v, P, M, S, D, G):
+    """:func:`cartesian_model` with the mass of ``P``; False if non-finite or out of reach."""
+    if not (_finite3(p[0], p[1], p[2]) and _finite3(v[0], v[1], v[2])):
+        return False
+    return cartesian_model(p, v, P, P[P_M], M, S, D, G)

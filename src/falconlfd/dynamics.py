@@ -43,13 +43,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from . import kinematics as _kin_mod
 from .errors import InputError
 from .geometry import GEOMETRY
-from .kinematics import _as_points, inverse_kinematics_and_jacobian, jacobian_derivative
+from .kinematics import _as_points, _load_fast, inverse_kinematics_and_jacobian, jacobian_derivative
+
+_F64 = np.dtype(np.float64)
 
 __all__ = [
     "DynamicParameters",
@@ -124,6 +129,11 @@ class DynamicParameters:
         """The parameter vector (c_m, c_I, c_s, c_d, m) of the regressors."""
         return np.array([self.c_m, self.c_I, self.c_s, self.c_d, self.m])
 
+    @cached_property
+    def _vector(self) -> np.ndarray:
+        """:func:`params_vector` of these parameters, computed once (the fast path's)."""
+        return params_vector(self)
+
 
 #: Table 1 of the paper, as printed.
 PAPER_PARAMETERS = DynamicParameters()
@@ -139,9 +149,15 @@ class CartesianModel(NamedTuple):
 
 
 def params_vector(p: DynamicParameters) -> np.ndarray:
-    """Parameters packed for the kernels: c_m, c_I, c_d, c_s, m, g, and
-    sin(phi_i) for i = 1..3, and varphi."""
-    return np.array([p.c_m, p.c_I, p.c_d, p.c_s, p.m, p.g, math.sin(p.phi[0]), math.sin(p.phi[1]),
+    """Parameters packed for the loop kernels, shape (10,).
+
+    One documented order: first the regressor's theta in the order of
+    :data:`PARAMETER_NAMES` (c_m, c_I, c_s, c_d, m), then g, sin(phi_i) for i = 1..3 and
+    varphi. The kernels read it only through the named indices of :mod:`falconlfd._kernels`
+    (``P_CM``, ``P_CI``, ``P_CS``, ``P_CD``, ``P_M``, ``P_G``, ``P_SINPHI``, ``P_VARPHI``), so
+    ``params_vector(p)[:5]`` equals ``p.theta()``.
+    """
+    return np.array([p.c_m, p.c_I, p.c_s, p.c_d, p.m, p.g, math.sin(p.phi[0]), math.sin(p.phi[1]),
                      math.sin(p.phi[2]), p.varphi])
 
 
@@ -165,11 +181,30 @@ def _check_vec(x, name: str) -> np.ndarray:
     return arr
 
 
-def _kin(p, v):
+def _fast_vec(x) -> np.ndarray | None:
+    """``x`` when it is a float64 array of shape (3,) (the fast path's check), else None."""
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == (3,):
+        return x
+    return None
+
+
+def _kin(p, v, fast: bool = True):
+    """Checked (p, v) and q, J, J_dot there: compiled for float64 vectors when numba is present."""
+    K = (_kin_mod._FAST if _kin_mod._FAST is not None else _load_fast()) if fast else False
+    if K:
+        pf, vf = _fast_vec(p), _fast_vec(v)
+        if pf is not None and vf is not None:
+            q, J, Jd = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+            if K.ik_jac_jdot_point(pf, vf, q, J, Jd):
+                return pf, vf, q, J, Jd
     p = _check_vec(_as_points(p), "p")
     v = _check_vec(v, "v")
-    q, J = inverse_kinematics_and_jacobian(p)
-    Jd = jacobian_derivative(p, v)
+    if fast:
+        q, J = inverse_kinematics_and_jacobian(p)
+        Jd = jacobian_derivative(p, v)
+    else:  # the reference numpy path throughout
+        q, J = _kin_mod._inverse_kinematics_and_jacobian_numpy(p)
+        Jd = _kin_mod._jacobian_derivative_numpy(p, v)
     return p, v, q, J, Jd
 
 
@@ -200,9 +235,46 @@ def joint_torque(p, v, a, params: DynamicParameters = PAPER_PARAMETERS, f_ext=No
             + params.c_s * np.sign(qd) + params.c_d * qd + np.linalg.solve(J.T, F))
 
 
-def cartesian_model(p, v, params: DynamicParameters = PAPER_PARAMETERS) -> CartesianModel:
-    """The Cartesian model's terms (paper eq. 5) at position ``p`` and velocity ``v``."""
-    p, v, q, J, Jd = _kin(p, v)
+def cartesian_model(p: ArrayLike, v: ArrayLike, params: DynamicParameters = PAPER_PARAMETERS
+                    ) -> CartesianModel:
+    """The Cartesian model's terms (paper eq. 5) at position ``p`` and velocity ``v``.
+
+    Parameters
+    ----------
+    p, v : array-like, shape (3,)
+        Cartesian position (m) and velocity (m/s).
+    params : DynamicParameters
+        Model parameters; default Table 1.
+
+    Returns
+    -------
+    CartesianModel
+        ``M_x``, ``S_x`` (3, 3), ``D_x``, ``G_x`` (3,), in counts per metre (times the
+        acceleration's or velocity's unit for ``M_x``, ``S_x``). Friction uses the exact
+        ``sign(q_dot)``.
+
+    Raises
+    ------
+    InputError
+        If ``p`` or ``v`` is not a finite vector of shape (3,).
+    UnreachableError
+        If ``p`` is out of reach.
+
+    With numba one compiled call computes every term (:func:`falconlfd._kernels.
+    cartesian_model`); otherwise, and to raise, the numpy code below.
+    """
+    K = _kin_mod._FAST if _kin_mod._FAST is not None else _load_fast()
+    if K and type(params) is DynamicParameters:
+        pf, vf = _fast_vec(p), _fast_vec(v)
+        if pf is not None and vf is not None:
+            M, S, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+            if K.cartesian_model_point(pf, vf, params._vector, M, S, D, G):
+                return CartesianModel(M, S, D, G)
+    return _cartesian_model_numpy(p, v, params)
+
+
+def _cartesian_model_numpy(p, v, params: DynamicParameters = PAPER_PARAMETERS) -> CartesianModel:
+    p, v, q, J, Jd = _kin(p, v, fast=False)
     JT = J.T
     JTJ = JT @ J
     M_x = params.c_I * JTJ + params.m * np.eye(3)  # paper eq. (5a)

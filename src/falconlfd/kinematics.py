@@ -34,11 +34,15 @@ reference [11]); the Jacobian row of leg i (FALCON.md section 3, paper eq. 1) is
                  \sin\phi_i c_2 s_3 + \cos\phi_i c_3,\; s_2 s_3]}
                {a s_3 \sin(\theta_2 - \theta_1)}.
 
-Two implementations sit side by side: the public functions here are batch-capable numpy
-code that checks its input; the scalar kernels of :mod:`falconlfd._kernels` (compiled
-with numba when the ``fast`` extra is installed) serve forward kinematics and the 1 kHz
-loop, where a numpy call on a 3-vector costs more than the arithmetic. Tests check one
-against the other.
+Two implementations sit side by side, behind one public function each. When numba is
+installed (the ``fast`` extra, and ``FALCONLFD_JIT`` is not ``0``), the public functions
+dispatch one point and batches to the compiled kernels of :mod:`falconlfd._kernels`; their
+input check is a quick test for a float64 array of shape ``(3,)`` (or ``(..., 3)``), the
+finiteness check runs inside the kernel. Without numba, and whenever a kernel reports a
+failure (a non-finite or unreachable point), the vectorised numpy path below runs: it is
+the reference, and it is the only code that raises, so both paths give the same results
+(to rounding) and exactly the same errors. The tests check one against the other, for
+single points and batches.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ConvergenceError, InputError, UnreachableError
 from .geometry import (
@@ -95,6 +100,35 @@ _RAD_PER_TICK = math.radians(ENCODER_DEG_PER_TICK)
 _OFFSET_RAD = math.radians(ENCODER_OFFSET_DEG)
 
 
+_F64 = np.dtype(np.float64)
+_HOME_ARR = np.array(HOME)  # the default guess of the fast path (never written)
+
+#: The compiled kernels module once loaded (None: not looked at yet; False: numba absent or
+#: disabled, the numpy path serves every call).
+_FAST = None
+
+
+def _load_fast():
+    """Import the kernels on first use (numba's import is slow; the core imports without it)."""
+    global _FAST
+    from . import _kernels
+
+    _FAST = _kernels if _kernels.JIT else False
+    return _FAST
+
+
+def _as_array(p) -> np.ndarray:
+    """``p`` as a float ndarray, without a copy when it is one already (the fast check)."""
+    if type(p) is np.ndarray and p.dtype is _F64:
+        return p
+    return np.asarray(p, dtype=float)
+
+
+def _rows(p: np.ndarray) -> np.ndarray:
+    """A batch of shape (..., 3) as a C-contiguous (n, 3) array for the batch kernels."""
+    return np.ascontiguousarray(p.reshape(-1, 3))
+
+
 # --------------------------------------------------------------------------------------
 # input checks
 def _as_points(p, name: str = "p") -> np.ndarray:
@@ -140,14 +174,14 @@ def _leg_terms_unchecked(p: np.ndarray):
 
 def _reachable(p: np.ndarray) -> np.ndarray:
     """Bool array of shape (...): every leg has a real, non-singular solution."""
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         _, bad = _leg_terms_unchecked(p)
     return ~np.any(bad, axis=-1)
 
 
 def _leg_terms(p: np.ndarray):
     """Per-leg intermediate quantities, each shape (..., 3); raises if any point is unreachable."""
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         terms, bad = _leg_terms_unchecked(p)
     if np.any(bad):
         rows = np.any(bad, axis=-1)
@@ -167,7 +201,7 @@ def _jacobian_from_terms(c2, s2, c3, s3, D) -> np.ndarray:
     return J
 
 
-def leg_angles(p) -> np.ndarray:
+def leg_angles(p: ArrayLike) -> np.ndarray:
     """All joint angles of the three legs (closed-form inverse kinematics).
 
     Parameters
@@ -195,7 +229,7 @@ def leg_angles(p) -> np.ndarray:
     return th
 
 
-def inverse_kinematics(p) -> np.ndarray:
+def inverse_kinematics(p: ArrayLike) -> np.ndarray:
     """Actuated angles of the three legs for end-effector position(s) ``p``.
 
     Parameters
@@ -207,44 +241,96 @@ def inverse_kinematics(p) -> np.ndarray:
     -------
     q : ndarray, shape (..., 3)
         theta1 of legs 1..3 in radians. At (0, 0, 0.11) all three are 0.2825332 rad.
+
+    Raises
+    ------
+    InputError
+        If ``p`` does not have shape (..., 3) or is not finite.
+    UnreachableError
+        If a point is out of reach (no real solution, or a singular pose).
     """
+    K = _FAST if _FAST is not None else _load_fast()
+    if K:
+        p = _as_array(p)
+        if p.shape == (3,):
+            q = np.empty(3)
+            if K.ik_point(p, q):
+                return q
+        elif p.ndim > 1 and p.shape[-1] == 3:
+            Q = np.empty(p.shape)
+            if K.ik_batch(_rows(p), Q.reshape(-1, 3)) == 0:
+                return Q
+    return _inverse_kinematics_numpy(p)
+
+
+def _inverse_kinematics_numpy(p) -> np.ndarray:
     p = _as_points(p)
     t = _leg_terms(p)[0]
     return 2.0 * np.arctan(t)
 
 
-def jacobian(p) -> np.ndarray:
-    """Jacobian ``J`` with :math:`\\dot q = J \\dot x` (paper eq. 1), shape (..., 3, 3)."""
+def jacobian(p: ArrayLike) -> np.ndarray:
+    """Jacobian ``J`` with :math:`\\dot q = J \\dot x` (paper eq. 1).
+
+    Parameters
+    ----------
+    p : array-like, shape (..., 3)
+        Positions in metres.
+
+    Returns
+    -------
+    J : ndarray, shape (..., 3, 3)
+        Row i is leg i's (rad/m).
+
+    Raises
+    ------
+    InputError, UnreachableError
+        As :func:`inverse_kinematics`.
+    """
+    K = _FAST if _FAST is not None else _load_fast()
+    if K:
+        p = _as_array(p)
+        if p.shape == (3,):
+            J = np.empty((3, 3))
+            if K.jac_point(p, J):
+                return J
+        elif p.ndim > 1 and p.shape[-1] == 3:
+            JJ = np.empty(p.shape + (3,))
+            if K.jac_batch(_rows(p), JJ.reshape(-1, 3, 3)) == 0:
+                return JJ
+    return _jacobian_numpy(p)
+
+
+def _jacobian_numpy(p) -> np.ndarray:
     p = _as_points(p)
     _, _, _, c2, s2, c3, s3, D = _leg_terms(p)
     return _jacobian_from_terms(c2, s2, c3, s3, D)
 
 
-#: Batches at least this large go to the compiled kernel when numba is available.
-_BATCH_KERNEL_MIN = 512
-
-
-def inverse_kinematics_and_jacobian(p) -> tuple[np.ndarray, np.ndarray]:
+def inverse_kinematics_and_jacobian(p: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """``(inverse_kinematics(p), jacobian(p))`` computed in one pass (shared leg terms).
 
-    Large batches run through the compiled loop kernel when the ``fast`` extra is
-    installed (same results to rounding); otherwise, and for errors, the numpy path.
+    Same arguments, results and errors as the two functions; one call costs about as much
+    as one of them.
     """
-    p = _as_points(p)
-    if p.ndim >= 2 and p.size >= 3 * _BATCH_KERNEL_MIN:
-        from . import _kernels
+    K = _FAST if _FAST is not None else _load_fast()
+    if K:
+        p = _as_array(p)
+        if p.ndim >= 1 and p.shape[-1] == 3:
+            Q = np.empty(p.shape)
+            JJ = np.empty(p.shape + (3,))
+            if K.ik_jac_batch(_rows(p), Q.reshape(-1, 3), JJ.reshape(-1, 3, 3)) == 0:
+                return Q, JJ
+    return _inverse_kinematics_and_jacobian_numpy(p)
 
-        if _kernels.JIT:
-            flat = np.ascontiguousarray(p.reshape(-1, 3))
-            Q = np.empty_like(flat)
-            JJ = np.empty((flat.shape[0], 3, 3))
-            if _kernels.ik_jac_batch(flat, Q, JJ) == 0:
-                return Q.reshape(p.shape), JJ.reshape(p.shape + (3,))
+
+def _inverse_kinematics_and_jacobian_numpy(p) -> tuple[np.ndarray, np.ndarray]:
+    p = _as_points(p)
     t, _, _, c2, s2, c3, s3, D = _leg_terms(p)
     return 2.0 * np.arctan(t), _jacobian_from_terms(c2, s2, c3, s3, D)
 
 
-def jacobian_derivative(p, v) -> np.ndarray:
+def jacobian_derivative(p: ArrayLike, v: ArrayLike) -> np.ndarray:
     r"""Time derivative of the Jacobian, :math:`\dot J(p, \dot p)`, shape (..., 3, 3).
 
     The leg angle rates follow from the leg relations: :math:`\dot\theta_1 = J_i \dot x`,
@@ -257,7 +343,36 @@ def jacobian_derivative(p, v) -> np.ndarray:
         Positions (m).
     v : array-like, shape (..., 3)
         Velocities (m/s), broadcastable against ``p``.
+
+    Returns
+    -------
+    J_dot : ndarray, shape (..., 3, 3)
+        In rad/(m s); the broadcast shape of ``p`` and ``v`` plus (3,).
+
+    Raises
+    ------
+    InputError, UnreachableError
+        As :func:`inverse_kinematics` (``v`` is named in the message when it is bad).
     """
+    K = _FAST if _FAST is not None else _load_fast()
+    if K:
+        p = _as_array(p)
+        try:
+            v = _as_array(v)
+        except (TypeError, ValueError):  # the numpy path reports p first, then v
+            return _jacobian_derivative_numpy(p, v)
+        if p.shape == (3,) and v.shape == (3,):
+            Jd = np.empty((3, 3))
+            if K.jdot_point(p, v, Jd):
+                return Jd
+        elif p.ndim > 1 and p.shape[-1] == 3 and (v.shape == p.shape or v.shape == (3,)):
+            JD = np.empty(p.shape + (3,))
+            if K.jdot_batch(_rows(p), _rows(v), JD.reshape(-1, 3, 3)) == 0:
+                return JD
+    return _jacobian_derivative_numpy(p, v)
+
+
+def _jacobian_derivative_numpy(p, v) -> np.ndarray:
     p = _as_points(p)
     v = _as_points(v, "v")
     p, v = np.broadcast_arrays(p, v)
@@ -331,8 +446,9 @@ def _check_fk_args(q, guess, tol, max_iter, max_halvings, continuation_steps=0):
     return q, g
 
 
-def forward_kinematics_result(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
-                              max_halvings: int = 12, continuation_steps: int = 8) -> FKResult:
+def forward_kinematics_result(q: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-9,
+                              max_iter: int = 30, max_halvings: int = 12,
+                              continuation_steps: int = 8) -> FKResult:
     """Forward kinematics by damped Newton-Raphson, reporting iterations and residual.
 
     Same arguments as :func:`forward_kinematics`; never raises on non-convergence (look at
@@ -363,8 +479,9 @@ def forward_kinematics_result(q, guess=None, *, tol: float = 1e-9, max_iter: int
     return FKResult(p, int(it), float(res), bool(ok))
 
 
-def forward_kinematics(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
-                       max_halvings: int = 12, continuation_steps: int = 8) -> np.ndarray:
+def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-9,
+                       max_iter: int = 30, max_halvings: int = 12,
+                       continuation_steps: int = 8) -> np.ndarray:
     """End-effector position for actuated angles ``q`` (no closed form exists).
 
     Solves ``inverse_kinematics(p) = q`` by Newton-Raphson with the analytic Jacobian
@@ -396,6 +513,18 @@ def forward_kinematics(q, guess=None, *, tol: float = 1e-9, max_iter: int = 30,
     ConvergenceError
         If no point within ``tol`` was found; carries the residual and iteration count.
     """
+    K = _FAST if _FAST is not None else _load_fast()
+    if (K and type(q) is np.ndarray and q.dtype is _F64 and q.shape == (3,)
+            and type(tol) is float and tol > 0.0 and type(max_iter) is int and max_iter >= 1
+            and type(max_halvings) is int and max_halvings >= 0
+            and type(continuation_steps) is int and continuation_steps >= 0):
+        # the first attempt from the guess in one compiled call; anything else (a bad
+        # argument, no convergence, the continuation retry) takes the checked path below
+        g = _HOME_ARR if guess is None else guess
+        if type(g) is np.ndarray and g.dtype is _F64 and g.shape == (3,):
+            p = np.empty(3)
+            if K.fk_point(q, g, tol, max_iter, max_halvings, p):
+                return p
     r = forward_kinematics_result(q, guess, tol=tol, max_iter=max_iter, max_halvings=max_halvings,
                                   continuation_steps=continuation_steps)
     if not r.converged:

@@ -226,7 +226,7 @@ def _physics(x, v, tau, P, m_total, h, n, friction_mode, smooth_eps, stick_iters
 
     friction_mode: 0 none, 1 sticking (Moreau, implicit), 2 smooth tanh. Returns False if
     the state left the reach (the caller raises)."""
-    c_m, c_I, c_d, c_s, g = P[0], P[1], P[2], P[3], P[5]
+    c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
     q = np.empty(3)
     J = np.empty((3, 3))
     Jd = np.empty((3, 3))
@@ -243,9 +243,9 @@ def _physics(x, v, tau, P, m_total, h, n, friction_mode, smooth_eps, stick_iters
         if not K.ik_jac_jdot(x[0], x[1], x[2], v[0], v[1], v[2], q, J, Jd):
             return False
         # joint-space torques other than friction: tau - c_m b(q) - c_I Jd v - c_d J v
-        tj0 = tau[0] - c_m * P[6] * math.sin(q[0] + P[9])
-        tj1 = tau[1] - c_m * P[7] * math.sin(q[1] + P[9])
-        tj2 = tau[2] - c_m * P[8] * math.sin(q[2] + P[9])
+        tj0 = tau[0] - c_m * P[K.P_SINPHI + 0] * math.sin(q[0] + P[K.P_VARPHI])
+        tj1 = tau[1] - c_m * P[K.P_SINPHI + 1] * math.sin(q[1] + P[K.P_VARPHI])
+        tj2 = tau[2] - c_m * P[K.P_SINPHI + 2] * math.sin(q[2] + P[K.P_VARPHI])
         w0 = J[0, 0] * v[0] + J[0, 1] * v[1] + J[0, 2] * v[2]
         w1 = J[1, 0] * v[0] + J[1, 1] * v[1] + J[1, 2] * v[2]
         w2 = J[2, 0] * v[0] + J[2, 1] * v[1] + J[2, 2] * v[2]

@@ -87,7 +87,7 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
     correction (mode 4). Writes e and s. Returns
     ``(ok, gamma_hat_new)``.
     """
-    c_m, c_I, c_d, c_s, g = P[0], P[1], P[2], P[3], P[5]
+    c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
     xr_d = np.empty(3)
     xr_dd = np.empty(3)
     for i in range(3):
@@ -120,7 +120,7 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
         jxdd = J[i, 0] * xr_dd[0] + J[i, 1] * xr_dd[1] + J[i, 2] * xr_dd[2]
         jdxd = Jd[i, 0] * xr_d[0] + Jd[i, 1] * xr_d[1] + Jd[i, 2] * xr_d[2]
         jxd = J[i, 0] * xr_d[0] + J[i, 1] * xr_d[1] + J[i, 2] * xr_d[2]
-        tau[i] += c_I * (jxdd + jdxd) + c_d * jxd + c_m * P[6 + i] * math.sin(q[i] + P[9])
+        tau[i] += c_I * (jxdd + jdxd) + c_d * jxd + c_m * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI])
         if fric_mode == 1:
             w = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
             tau[i] += c_s * math.tanh(w / eps)
@@ -142,7 +142,7 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
 @K.jit
 def pd_step(q, x, v, J, x_d, xd_d, P, Kp, Kv, m_nom, e, s, tau):
     """PD with gravity compensation at nominal mass: tau = c_m b(q) + J^-T (m g - Kp e - Kv e_dot)."""
-    c_m, g = P[0], P[5]
+    c_m, g = P[K.P_CM], P[K.P_G]
     f = np.empty(3)
     for i in range(3):
         e[i] = x[i] - x_d[i]
@@ -153,15 +153,15 @@ def pd_step(q, x, v, J, x_d, xd_d, P, Kp, Kv, m_nom, e, s, tau):
     if not K.solve3T(J, f[0], f[1], f[2], tau):
         return False
     for i in range(3):
-        tau[i] += c_m * P[6 + i] * math.sin(q[i] + P[9])
+        tau[i] += c_m * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI])
     return True
 
 
 @K.jit
 def gravity_step(q, J, P, m_nom, tau):
     """Gravity compensation at nominal mass (record mode): tau = c_m b(q) + J^-T m g."""
-    if not K.solve3T(J, 0.0, m_nom * P[5], 0.0, tau):
+    if not K.solve3T(J, 0.0, m_nom * P[K.P_G], 0.0, tau):
         return False
     for i in range(3):
-        tau[i] += P[0] * P[6 + i] * math.sin(q[i] + P[9])
+        tau[i] += P[K.P_CM] * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI])
     return True
