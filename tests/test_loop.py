@@ -300,8 +300,34 @@ def test_real_time_replay_without_approach_refuses_a_far_start():
     # the grip rests at HOME; jumping 2 cm to the start is refused, and zero torque goes out
     dev = emulated_falcon(seed=0, homed=True, realtime=True)
     with pytest.raises(InputError, match=r"mm from the trajectory's start.*approach"):
-        run_replay(dev, make_controller("adaptive"), line(B, HOME, T=0.15))
+        run_replay(dev, make_controller("adaptive"), line(B, HOME, T=0.15), approach=0)
     assert dev.link.commands[-1].zero
+
+
+def test_virtual_time_replay_without_approach_refuses_a_far_start():
+    with pytest.raises(InputError, match=r"mm from the trajectory's start"):
+        run_replay(FalconSimulator(), make_controller("pd"), line(B, HOME, T=0.15), approach=0)
+
+
+def test_default_replay_approaches_a_far_start_at_a_bounded_speed():
+    # issue 8: the Python API's default never jumps, in virtual time too
+    from falconlfd.loop.modes import APPROACH_SPEED, MIN_APPROACH
+
+    log = run_replay(FalconSimulator(), make_controller("computed_torque"), line(B, HOME, T=0.15))
+    gap = np.linalg.norm(B - HOME)
+    assert log.start_index * log.dt == pytest.approx(max(MIN_APPROACH, 1.875 * gap / APPROACH_SPEED), abs=2e-3)
+    speed = np.linalg.norm(log.xd_d[: log.start_index], axis=1)
+    assert speed.max() <= APPROACH_SPEED * 1.001
+    assert np.linalg.norm(log.truth_x[log.start_index] - B) < 3e-3
+    # a start on the grip: no approach
+    log = run_replay(FalconSimulator(start=B), make_controller("pd"), line(B, HOME, T=0.15))
+    assert log.start_index == 0
+
+
+def test_too_short_approach_is_lengthened():
+    log = run_replay(FalconSimulator(), make_controller("pd"), line(B, HOME, T=0.15), approach=0.05)
+    assert log.meta["approach_lengthened_from"] == 0.05
+    assert np.linalg.norm(log.xd_d[: log.start_index], axis=1).max() <= 0.15 * 1.001
 
 
 def test_loop_stops_the_heartbeat_of_the_safety_wrapper_it_made():

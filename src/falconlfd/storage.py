@@ -79,6 +79,15 @@ _DESCRIPTION = {
 }
 #: Tolerance (rad) between stored angles and the angles of the stored counts.
 _Q_TOL = 1e-9
+#: Longest span of sample times a file may hold (s): the recorder's own cap (10 minutes).
+#: A longer or absurd span (``t = 1e300``) would make a fit or a replay allocate without bound.
+MAX_SPAN = 600.0
+#: Shortest time between two samples (s): 10 us, ten times faster than any Falcon reading.
+MIN_SPACING = 1e-5
+#: Most samples a file may hold (the span at the cap of the fit's rate, 10 kHz).
+MAX_SAMPLES = int(MAX_SPAN * 1e4) + 1
+#: Relative tolerance between a trajectory's ``rate`` attribute and its sample times.
+_RATE_TOL = 1e-6
 
 
 class TrajectoryFileError(InputError):
@@ -242,6 +251,9 @@ def _read_group(f, path, name: str, fields: dict, min_samples: int) -> tuple[dic
                                             f"{'integers' if kind == 'int' else 'numbers'}")
         want = "(N" + "".join(f", {d}" for d in tail) + ")"
         shape = tuple(ds.shape)
+        if len(shape) >= 1 and shape[0] > MAX_SAMPLES:
+            raise TrajectoryFileError(path, f"{where} holds {shape[0]} samples, more than the {MAX_SAMPLES} "
+                                            f"a file may hold ({MAX_SPAN:g} s at 10 kHz)")
         if len(shape) != 1 + len(tail) or shape[1:] != tail or (n is not None and shape[0] != n):
             size = "" if n is None else f" with N = {n}"
             raise TrajectoryFileError(path, f"{where} has shape {tuple(ds.shape)}, expected {want}{size}")
@@ -254,11 +266,23 @@ def _read_group(f, path, name: str, fields: dict, min_samples: int) -> tuple[dic
             row = int(np.argwhere(~np.isfinite(arr))[0][0])
             raise TrajectoryFileError(path, f"{where} holds NaN or infinite values (first at row {row})")
         out[key] = arr
-    d = np.diff(out["t"])
+    t = out["t"]
+    d = np.diff(t)
     if not np.all(d > 0.0):
         i = int(np.flatnonzero(~(d > 0.0))[0])
         raise TrajectoryFileError(path, f"/{name}/t is not strictly increasing: t[{i + 1}] = "
-                                        f"{float(out['t'][i + 1])!r} <= t[{i}] = {float(out['t'][i])!r}")
+                                        f"{float(t[i + 1])!r} <= t[{i}] = {float(t[i])!r}")
+    if abs(float(t[0])) > 1e6:
+        raise TrajectoryFileError(path, f"/{name}/t starts at {float(t[0]):.6g} s; times must be within "
+                                        "1e6 s of zero")
+    span = float(t[-1] - t[0])
+    if span > MAX_SPAN:
+        raise TrajectoryFileError(path, f"/{name}/t spans {span:.6g} s, longer than the {MAX_SPAN:g} s a "
+                                        "file may hold")
+    if d.min() < MIN_SPACING:
+        i = int(np.argmin(d))
+        raise TrajectoryFileError(path, f"/{name}/t has samples {float(d[i]):.3g} s apart (rows {i} and "
+                                        f"{i + 1}); at least {MIN_SPACING:g} s is expected")
     raw = g.attrs.get("meta", "{}")
     try:
         meta = json.loads(raw if isinstance(raw, str) else bytes(raw).decode())
@@ -324,11 +348,29 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
             raise TrajectoryFileError(path, f"holds a {kind}, not a trajectory (fit it first: "
                                             f"falconlfd fit {path} -o TRAJ.h5)")
         a, meta = _read_group(f, path, "trajectory", _TRAJ_FIELDS, 2)
+        _check_rate(f["trajectory"].attrs.get("rate"), a["t"], path)
     meta["source_file"] = str(path)
     try:
         return Trajectory(meta=meta, **a)
     except InputError as exc:
         raise TrajectoryFileError(path, str(exc)) from None
+
+
+def _check_rate(rate, t: np.ndarray, path) -> None:
+    """The ``rate`` attribute (if any) must be a positive number matching the sample times."""
+    if rate is None:
+        return
+    try:
+        r = float(np.asarray(rate).reshape(()))
+    except (TypeError, ValueError):
+        raise TrajectoryFileError(path, f"/trajectory attribute 'rate' is {rate!r}, not a number") from None
+    if not (math.isfinite(r) and r > 0.0):
+        raise TrajectoryFileError(path, f"/trajectory attribute 'rate' is {r!r}; a positive rate in Hz is "
+                                        "expected")
+    period = float(t[-1] - t[0]) / (t.shape[0] - 1)
+    if abs(r * period - 1.0) > _RATE_TOL:
+        raise TrajectoryFileError(path, f"/trajectory attribute 'rate' says {r:.6g} Hz but the samples are "
+                                        f"{period * 1e3:.6g} ms apart ({1.0 / period:.6g} Hz)")
 
 
 # ----------------------------------------------------------------------------- CSV

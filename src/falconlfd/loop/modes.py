@@ -30,11 +30,28 @@ from ._run import (
 )
 from .runlog import PHASE_APPROACH, PHASE_RECORDING, PHASE_SETTLE, PHASE_TRAJECTORY, PHASE_WAITING, RunLog
 
-__all__ = ["run_replay", "minimum_jerk", "run_record", "Recording", "MAX_START_GAP"]
+__all__ = ["run_replay", "minimum_jerk", "run_record", "Recording", "MAX_START_GAP", "APPROACH_SPEED",
+           "approach_duration"]
 
-#: Largest distance (m) between the grip and a trajectory's start that a real-time replay
-#: without an approach accepts: farther, the controller would jump to the start.
+#: Largest distance (m) between the grip and a trajectory's start that a replay accepts
+#: without an approach: farther, the controller would jump to the start.
 MAX_START_GAP = 0.005
+#: Peak speed (m/s) of an approach when the safety layer states no speed limit; with one,
+#: an approach peaks at half of it.
+APPROACH_SPEED = 0.15
+#: Shortest automatic approach (s).
+MIN_APPROACH = 0.5
+
+
+def approach_duration(gap: float, speed: float) -> float:
+    """Shortest minimum-jerk approach over ``gap`` metres whose peak speed, 1.875 gap / T,
+    stays at ``speed`` (m/s)."""
+    return 1.875 * gap / speed
+
+
+def _approach_speed(plant) -> float:
+    limit = getattr(getattr(plant, "limits", None), "speed", None)
+    return APPROACH_SPEED if limit is None else min(APPROACH_SPEED, 0.5 * float(limit))
 
 
 # --------------------------------------------------------------------------------------
@@ -83,11 +100,15 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         Anything with ``t`` (array), ``start`` (3,), ``duration`` (s) and
         ``reference(t) -> (x_d, xd_d, xdd_d)``.
     approach : float, optional
-        If given, first move for this many seconds (minimum jerk, rest to rest) from the
-        grip's position at reset to ``trajectory.start``. Without it, a real-time plant
-        refuses to start when the grip is more than :data:`MAX_START_GAP` from the start.
-        Rows of the approach have phase :data:`PHASE_APPROACH` and times
-        ``t < trajectory.t[0]``.
+        Seconds to move (minimum jerk, rest to rest) from the grip's position at reset to
+        ``trajectory.start`` first. ``None`` (the default): an approach only when the grip
+        is more than :data:`MAX_START_GAP` from the start, as long as the speed allows
+        (at least :data:`MIN_APPROACH`). An approach too short for the speed (peak
+        1.875 gap / T above :data:`APPROACH_SPEED`, or half the safety layer's speed limit)
+        is lengthened (``meta["approach_lengthened_from"]`` keeps what was asked). ``0``: no
+        approach; a start farther than :data:`MAX_START_GAP` is then refused (real and
+        virtual time), never jumped to. Rows of the approach have phase
+        :data:`PHASE_APPROACH` and times ``t < trajectory.t[0]``.
     settle : float
         Extra seconds holding the end point after the trajectory (phase :data:`PHASE_SETTLE`).
     safety : SafetyLimits or SafePlant, optional
@@ -124,8 +145,8 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     raised; zero torque has been written before it propagates, and the partial log is
     attached to the exception as ``exc.run_log``.
     """
-    if approach is not None and not (math.isfinite(approach) and approach > 0):
-        raise InputError(f"approach must be a positive duration in seconds or None, got {approach!r}")
+    if approach is not None and not (math.isfinite(approach) and approach >= 0):
+        raise InputError(f"approach must be a duration of 0 s or more, or None, got {approach!r}")
     if not (math.isfinite(settle) and settle >= 0):
         raise InputError(f"settle must be a non-negative duration in seconds, got {settle!r}")
     wrapped = _wrap_safety(plant, safety)
@@ -134,7 +155,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     dt = float(plant.dt)
     t_start = float(np.asarray(trajectory.t)[0])
     duration = float(trajectory.duration)
-    n_app = int(round(approach / dt)) if approach else 0
+    n_app = int(round(approach / dt)) if approach else 0  # grown after the reset if the gap needs it
     n_traj = int(math.floor(duration / dt + 1e-9)) + 1
     n_settle = int(round(settle / dt))
     if time_scale is not None:
@@ -174,11 +195,24 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                                  f"(ticks {r.ticks})")
             log.meta["p0"] = repr(tuple(float(v) for v in p0))
             gap = float(np.linalg.norm(p0 - p_goal))
-            if approach is None and plant.realtime and gap > MAX_START_GAP:
+            log.meta["start_gap"] = gap
+            if approach == 0 and gap > MAX_START_GAP:
                 raise InputError(
                     f"{plant.name}: the grip is {gap * 1e3:.1f} mm from the trajectory's start; without "
                     f"an approach the controller would jump there (limit {MAX_START_GAP * 1e3:.0f} mm): "
                     "replay with an approach (for example approach=2.0 s)")
+            if approach is None and gap > MAX_START_GAP or approach:
+                need = approach_duration(gap, _approach_speed(plant))
+                asked = approach if approach else MIN_APPROACH
+                if need > asked:
+                    if approach:
+                        log.meta["approach_lengthened_from"] = float(approach)
+                    asked = need
+                n_app = max(n_app, int(math.ceil(asked / dt - 1e-9)))
+                n = n_app + n_traj + n_settle
+                log._ensure(n - 1)  # before the schedule starts: no allocation in the loop
+                log.start_index = n_app
+                log.meta["approach"] = n_app * dt
             tau = None
             k_end = -1  # time-scaled: the row at which tau reached the end
             wall0 = pacer.start()

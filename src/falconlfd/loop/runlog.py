@@ -13,6 +13,8 @@ from ..errors import InputError
 
 __all__ = [
     "RunLog",
+    "is_run_log",
+    "MAX_ROWS",
     "PHASE_APPROACH",
     "PHASE_TRAJECTORY",
     "PHASE_SETTLE",
@@ -200,22 +202,77 @@ class RunLog:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RunLog:
-        """Read a log written by :meth:`save`."""
+        """Read and validate a log written by :meth:`save`.
+
+        Raises
+        ------
+        InputError
+            Naming the file and what is wrong: not HDF5, not a run log, a missing or
+            misshapen column, attributes out of range, more rows than a run can have.
+        """
         import h5py
 
-        with h5py.File(path, "r") as f:
+        where = os.fspath(path)
+        if not os.path.exists(where):
+            raise InputError(f"{where}: no such file")
+        if os.path.isdir(where):
+            raise InputError(f"{where}: is a directory, not a file")
+        try:
+            f = h5py.File(path, "r")
+        except OSError as exc:
+            raise InputError(f"{where}: not a readable HDF5 file ({exc})") from None
+        with f:
             if f.attrs.get("format") != "falconlfd.runlog":
-                raise InputError(f"{path}: not a falconlfd run log (format attribute missing)")
+                raise InputError(f"{where}: not a falconlfd run log (root attribute 'format' is not "
+                                 "'falconlfd.runlog')")
+            try:
+                dt = float(f.attrs["dt"])
+                realtime = bool(f.attrs["realtime"])
+                start_index = int(f.attrs["start_index"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"{where}: run log attribute missing or not a number ({exc})") from None
+            if not (math.isfinite(dt) and 1e-5 <= dt <= 0.1):
+                raise InputError(f"{where}: run log attribute dt = {dt!r} s; a control period of 10 us to "
+                                 "100 ms is expected")
+            if "t" not in f or not hasattr(f["t"], "shape") or len(f["t"].shape) != 1:
+                raise InputError(f"{where}: run log column 't' is missing or not one-dimensional")
             n = int(f["t"].shape[0])
-            log = cls(n, float(f.attrs["dt"]), bool(f.attrs["realtime"]))
-            log.start_index = int(f.attrs["start_index"])
+            if n > MAX_ROWS:
+                raise InputError(f"{where}: run log holds {n} rows, more than a run can have ({MAX_ROWS})")
+            if not 0 <= start_index <= MAX_ROWS:  # beyond n when a run stopped during its approach
+                raise InputError(f"{where}: run log attribute start_index = {start_index} is outside "
+                                 f"0..{MAX_ROWS}")
+            log = cls(n, dt, realtime)
+            log.start_index = start_index
             log.meta = {k[5:]: (v.item() if hasattr(v, "item") else v)
                         for k, v in f.attrs.items() if k.startswith("meta.")}
             if "truth_x" in f:
                 log._add_truth()
+            specs = _COLUMNS | _TRUTH_COLUMNS
             for name in log.columns:
-                if name in f:
-                    getattr(log, name)[:n] = f[name][...]
+                if name not in f:
+                    continue
+                ds = f[name]
+                shape = specs[name][0]
+                if not hasattr(ds, "shape") or tuple(ds.shape) != (n, *shape) or ds.dtype.kind not in "biuf":
+                    raise InputError(f"{where}: run log column {name!r} has shape "
+                                     f"{getattr(ds, 'shape', '?')}, expected {(n, *shape)}")
+                getattr(log, name)[:n] = ds[...]
             log.n = n
         log._trim()
         return log
+
+
+#: Most rows a run log may hold: an hour at 1 kHz (a recording stops at 10 minutes).
+MAX_ROWS = 3_600_000
+
+
+def is_run_log(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is an HDF5 file whose root says it is a falconlfd run log."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == "falconlfd.runlog"
+    except (OSError, ValueError):
+        return False
