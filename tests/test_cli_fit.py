@@ -85,6 +85,11 @@ def test_export_and_recover(tmp_path, demo_file, capsys):
     for i in range(200):
         rec.append(float(demo.t[i]), demo.ticks[i], 0)
     rec.flush()
+    # a running recorder holds the journal: refused, and nothing is touched
+    code, _, err = _run(capsys, "recover", journal_path_for(target))
+    assert code == 2 and "still writing to this journal" in err
+    assert journal_path_for(target).exists() and not target.exists()
+    rec._fh.close()  # the recording process dies: its lock goes with it, the journal stays
     code, stdout, err = _run(capsys, "recover", journal_path_for(target))
     assert code == 0, err
     assert "recovered 200 samples" in stdout
@@ -95,8 +100,6 @@ def test_export_and_recover(tmp_path, demo_file, capsys):
 @pytest.mark.parametrize(("argv", "match"), [
     (["fit", "{tmp}/missing.h5"], "missing.h5: no such file"),
     (["fit", "{demo}", "--smoothing", "fast"], "smoothing 'fast' not understood"),
-    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--rate", "-5"], "rate must be a positive"),
-    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--idle-threshold", "1.0"], "holds no motion"),
     (["fit", "{text}"], "not a readable HDF5 file"),
     (["show", "{tmp}/missing.h5"], "no such file"),
     (["show", "{foreign}"], "not a falconlfd file"),
@@ -119,3 +122,19 @@ def test_errors_exit_2_with_one_line(tmp_path, demo_file, capsys, argv, match):
     assert err.startswith("error: ") and match in err
     assert "Traceback" not in err + out
     assert err.count("\n") == 1
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--rate", "-5"], "'--rate': -5 Hz is too small"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--rate", "nan"], "'--rate': nan is not a finite"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--rate", "1e9"], "above the cap of 10000 Hz"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--idle-threshold", "1.0"], "'--idle-threshold': 1 m is above"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--max-gap", "0"], "'--max-gap': 0 s is too small"),
+    (["fit", "{demo}", "-o", "{tmp}/x.h5", "--margin", "1e300"], "'--margin'"),
+])
+def test_out_of_range_options_are_usage_errors(tmp_path, demo_file, capsys, argv, match):
+    demo_path, _ = demo_file
+    code, out, err = _run(capsys, *[a.format(tmp=tmp_path, demo=demo_path) for a in argv])
+    assert code == 2
+    assert match in " ".join(err.replace("│", " ").split()), err
+    assert "Traceback" not in err + out and not (tmp_path / "x.h5").exists()

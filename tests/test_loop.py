@@ -315,7 +315,8 @@ def test_default_replay_approaches_a_far_start_at_a_bounded_speed():
 
     log = run_replay(FalconSimulator(), make_controller("computed_torque"), line(B, HOME, T=0.15))
     gap = np.linalg.norm(B - HOME)
-    assert log.start_index * log.dt == pytest.approx(max(MIN_APPROACH, 1.875 * gap / APPROACH_SPEED), abs=2e-3)
+    want = max(MIN_APPROACH, 1.875 * gap / APPROACH_SPEED)
+    assert log.start_index * log.dt == pytest.approx(want, abs=2e-3)
     speed = np.linalg.norm(log.xd_d[: log.start_index], axis=1)
     assert speed.max() <= APPROACH_SPEED * 1.001
     assert np.linalg.norm(log.truth_x[log.start_index] - B) < 3e-3

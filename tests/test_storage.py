@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -204,7 +205,7 @@ def test_csv_export(tmp_path, demo_traj):
     np.testing.assert_allclose(data[:, 16:19], traj.qdd, rtol=1e-11, atol=1e-300)
     d = np.loadtxt(export_csv(demo, tmp_path / "d.csv"), delimiter=",", skiprows=1)
     np.testing.assert_array_equal(d[:, 1:4], demo.ticks)
-    with pytest.raises(InputError, match="takes a Demonstration or a Trajectory"):
+    with pytest.raises(InputError, match="takes a Demonstration, a Trajectory or a RunLog"):
         export_csv({"t": 1}, tmp_path / "x.csv")
 
 
@@ -236,16 +237,22 @@ def test_recorder_journal_keeps_flushed_samples(tmp_path, demo_traj):
     target = tmp_path / "rec.h5"
     rec = DemonstrationRecorder(target, {"device": "test"}, flush_samples=50, flush_interval=3600)
     _feed(rec, demo, 120)
-    got = recover_recording(rec.journal_path)  # what a crash right now would leave
+    # the live recorder holds the journal's lock: recovering it now is refused
+    with pytest.raises(TrajectoryFileError, match="still writing to this journal"):
+        recover_recording(rec.journal_path)
+    snap = tmp_path / "snap.journal"  # what a crash right now would leave
+    shutil.copyfile(rec.journal_path, snap)
+    got = recover_recording(snap)
     assert got.n_samples == 100  # two flushes of 50; 20 still in memory
     np.testing.assert_array_equal(got.ticks, demo.ticks[:100])
-    assert "recovered" in got.meta["notes"] and got.meta["recovered_from"] == str(rec.journal_path)
+    assert "recovered" in got.meta["notes"] and got.meta["recovered_from"] == str(snap)
     rec.flush()
-    assert recover_recording(rec.journal_path).n_samples == 120
+    shutil.copyfile(rec.journal_path, snap)
+    assert recover_recording(snap).n_samples == 120
     # a partly written record (death mid-write) is dropped
-    with open(rec.journal_path, "ab") as fh:
+    with open(snap, "ab") as fh:
         fh.write(b"\x01\x02\x03")
-    assert recover_recording(rec.journal_path).n_samples == 120
+    assert recover_recording(snap).n_samples == 120
     rec.discard()
     assert not rec.journal_path.exists() and not target.exists()
 
@@ -322,8 +329,9 @@ def test_recover_errors(tmp_path):
     with pytest.raises(TrajectoryFileError, match="bad magic"):
         recover_recording(tmp_path / "bad.journal")
     rec = DemonstrationRecorder(tmp_path / "e.h5")
+    shutil.copyfile(rec.journal_path, tmp_path / "copy.journal")
     with pytest.raises(TrajectoryFileError, match="no complete sample"):
-        recover_recording(rec.journal_path)
+        recover_recording(tmp_path / "copy.journal")
     rec.discard()
 
 

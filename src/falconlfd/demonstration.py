@@ -37,6 +37,13 @@ __all__ = ["Demonstration", "MIN_DEMO_SAMPLES", "track_forward_kinematics", "def
 MIN_DEMO_SAMPLES = 2
 
 
+#: Seconds at each end of a recording over which :meth:`Demonstration.end_speeds` measures.
+END_WINDOW = 0.05
+#: Speed (m/s) above which a recording counts as ending (or starting) in motion: 20 mm/s,
+#: far above the drift of a resting hand and the encoders' noise.
+MOVING_SPEED = 0.02
+
+
 def default_meta(t: np.ndarray | None = None, meta: dict[str, Any] | None = None) -> dict[str, Any]:
     """``meta`` completed with ``device``, ``date`` (ISO-8601, now), ``sample_rate``, ``notes``.
 
@@ -230,6 +237,24 @@ class Demonstration:
         if not (factor > 1.0 and math.isfinite(factor)):
             raise InputError(f"factor must be a finite number > 1, got {factor!r}")
         return np.flatnonzero(np.diff(self.t) > factor * self.period)
+
+    def end_speeds(self, window: float = END_WINDOW) -> tuple[float, float]:
+        """Grip speed (m/s) at the first and the last ``window`` seconds: the slope of a
+        straight line fitted to the positions there (least squares, which averages out the
+        encoder quantisation). A recording that ends while the grip still moves has a last
+        speed well above :data:`MOVING_SPEED`."""
+        if not (math.isfinite(window) and window > 0):
+            raise InputError(f"window must be a positive number of seconds, got {window!r}")
+        out = []
+        for sel in (self.t <= self.t[0] + window, self.t >= self.t[-1] - window):
+            t, x = self.t[sel], self.x[sel]
+            if t.shape[0] < 2:
+                out.append(0.0)
+                continue
+            tc = t - t.mean()
+            slope = (tc[:, None] * (x - x.mean(axis=0))).sum(axis=0) / float((tc * tc).sum())
+            out.append(float(np.linalg.norm(slope)))
+        return out[0], out[1]
 
     def __repr__(self) -> str:
         return (f"Demonstration(N={self.n_samples}, duration={self.duration:.3f} s, "

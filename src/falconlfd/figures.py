@@ -13,7 +13,10 @@ import numpy as np
 
 from ._io import atomic_path
 
-__all__ = ["paper_figures"]
+__all__ = ["paper_figures", "run_log_figure", "PLOT_FORMATS"]
+
+#: File suffixes matplotlib writes here (``--plot`` refuses any other before any work).
+PLOT_FORMATS = ("png", "pdf", "svg")
 
 _STYLE = {"adaptive": ("tab:blue", ":"), "computed_torque": ("tab:orange", "--"), "pd": ("tab:green", "-.")}
 
@@ -119,22 +122,25 @@ def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, 
     files.append(_save(fig, out / "paths_3d.png"))
     plt.close(fig)
 
-    # Fig. 5: |s| over time
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    for name, log in logs.items():
-        sl = _rows(log)
-        s = np.asarray(log.s)[sl]
-        if not np.any(np.isfinite(s)):
-            continue
-        c, ls = _STYLE.get(name, (None, "-"))
-        ax.plot(np.asarray(log.t)[sl], np.linalg.norm(s, axis=1) * 1e3, color=c, lw=1.0, label=name)
-    files.append(_finish_time_plot(plt, fig, ax, events, "|s| (mm/s)",
-                                   "Error module |s| = |e_dot + Lambda e|", out / "s_norm.png"))
+    # Fig. 5: |s| over time (only for controllers that have a sliding variable: not PD)
+    with_s = {n: lg for n, lg in logs.items() if np.any(np.isfinite(np.asarray(lg.s)[_rows(lg)]))}
+    if with_s:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        for name, log in with_s.items():
+            sl = _rows(log)
+            s = np.asarray(log.s)[sl]
+            c, ls = _STYLE.get(name, (None, "-"))
+            ax.plot(np.asarray(log.t)[sl], np.linalg.norm(s, axis=1) * 1e3, color=c, lw=1.0, label=name)
+        files.append(_finish_time_plot(plt, fig, ax, events, "|s| (mm/s)",
+                                       "Error module |s| = |e_dot + Lambda e|", out / "s_norm.png"))
 
-    # Fig. 6: payload estimate gamma_hat and the true gamma
+    # Fig. 6: payload estimate gamma_hat and the true gamma (only with a controller that has one)
+    with_g = {n: lg for n, lg in logs.items() if np.any(np.isfinite(np.asarray(lg.gamma_hat)[_rows(lg)]))}
+    if not with_g:
+        return files
     fig, ax = plt.subplots(figsize=(8, 3.5))
     drawn_truth = False
-    for name, log in logs.items():
+    for name, log in with_g.items():
         sl = _rows(log)
         g = np.asarray(log.gamma_hat)[sl]
         t = np.asarray(log.t)[sl]
@@ -152,3 +158,62 @@ def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, 
     files.append(_finish_time_plot(plt, fig, ax, events, "gamma", title, out / "payload_estimate.png"))
     return files
 
+
+
+def figure_names(logs: Mapping[str, object]) -> list[str]:
+    """The files :func:`paper_figures` writes for these logs (to check them before a run)."""
+    names = ["positions_velocities.png", "paths_3d.png", "s_norm.png", "payload_estimate.png"]
+    return names
+
+
+def run_log_figure(log, path: pathlib.Path, *, title: str = "", torque_limit: float | None = None
+                   ) -> pathlib.Path:
+    """One figure of a run log: desired and actual position per axis, the tracking error,
+    the payload estimate (when the controller has one), the torques (with the limit) and the
+    safety events (the stop, marked on every panel). The format follows the suffix of
+    ``path`` (:data:`PLOT_FORMATS`)."""
+    plt = _plt()
+    path = pathlib.Path(path)
+    n = log.n
+    t = np.asarray(log.t)[:n]
+    has_g = bool(np.any(np.isfinite(np.asarray(log.gamma_hat)[:n])))
+    rows = 4 if has_g else 3
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.4 * rows), sharex=True)
+    x = np.asarray(log.truth_x if log.has_truth else log.x)[:n]
+    for j, axis in enumerate("xyz"):
+        axes[0].plot(t, np.asarray(log.x_d)[:n, j] * 1e3, "k-", lw=1.0, label="desired" if j == 0 else None)
+        axes[0].plot(t, x[:, j] * 1e3, ls=":", lw=1.2, label=axis)
+    axes[0].set_ylabel("position (mm)")
+    axes[0].legend(fontsize=7, ncol=4)
+    err = np.linalg.norm(x - np.asarray(log.x_d)[:n], axis=1) * 1e3
+    axes[1].plot(t, err, lw=1.0)
+    axes[1].set_ylabel("|x - x_d| (mm)")
+    k = 2
+    if has_g:
+        axes[k].plot(t, np.asarray(log.gamma_hat)[:n], lw=1.2)
+        axes[k].set_ylim(-0.05, 1.05)
+        axes[k].set_ylabel("gamma_hat")
+        k += 1
+    tau = np.asarray(log.tau)[:n]
+    for j in range(3):
+        axes[k].plot(t, tau[:, j], lw=0.8, label=f"motor {j + 1}")
+    if torque_limit is not None:
+        for sgn in (1, -1):
+            axes[k].axhline(sgn * torque_limit, color="r", lw=0.8, ls="--")
+    axes[k].set_ylabel("torque (counts)")
+    axes[k].set_xlabel("time (s)")
+    axes[k].legend(fontsize=7, ncol=3)
+    reason = str(log.meta.get("stop_reason", ""))
+    events = []
+    if n and log.start_index and log.start_index < n:
+        events.append((float(t[log.start_index]), "trajectory"))
+    if n and reason and reason not in ("completed", "button", "duration"):
+        events.append((float(t[-1]), reason))
+    for ax in axes:
+        _mark(ax, events)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or f"run log ({log.meta.get('mode', '?')}, {log.meta.get('controller', '?')})")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".").lower() or "png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

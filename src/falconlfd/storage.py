@@ -50,6 +50,8 @@ __all__ = [
     "DemonstrationRecorder",
     "recover_recording",
     "journal_path_for",
+    "journal_in_use",
+    "MAX_SPAN",
 ]
 
 #: Version of the HDF5 schema written (and the only one read).
@@ -374,8 +376,33 @@ def _check_rate(rate, t: np.ndarray, path) -> None:
 
 
 # ----------------------------------------------------------------------------- CSV
-def export_csv(obj: Demonstration | Trajectory, path: str | os.PathLike[str]) -> pathlib.Path:
-    """Write a demonstration or trajectory as CSV (one header row with units), atomically."""
+def _is_run_log(obj) -> bool:
+    from .loop.runlog import RunLog
+
+    return isinstance(obj, RunLog)
+
+
+def _run_log_columns(log) -> list:
+    """CSV columns of a run log: every column, a vector as three (``x [m]`` -> ``x_x [m]``...)."""
+    from .loop.runlog import _COLUMNS, _TRUTH_COLUMNS
+
+    specs = _COLUMNS | (_TRUTH_COLUMNS if log.has_truth else {})
+    cols = []
+    for name, (shape, dtype, unit, _) in specs.items():
+        arr = np.asarray(getattr(log, name))[: log.n]
+        u = f" [{unit}]" if unit not in ("1", "") else ""
+        fmt = "%d" if np.issubdtype(dtype, np.integer) or dtype is np.bool_ else "%.12g"
+        if shape == (3,):
+            sub = "123" if name == "ticks" else "xyz"
+            cols.append((",".join(f"{name}_{c}{u}" for c in sub), arr, fmt))
+        else:
+            cols.append((f"{name}{u}", arr[:, None].astype(float), fmt))
+    return cols
+
+
+def export_csv(obj, path: str | os.PathLike[str]) -> pathlib.Path:
+    """Write a demonstration, trajectory or run log as CSV (one header row with units),
+    atomically. A run log's NaN (a quantity its controller does not have) is written empty."""
     if isinstance(obj, Demonstration):
         cols = [("t [s]", obj.t[:, None], "%.9f"), ("tick1,tick2,tick3", obj.ticks, "%d"),
                 ("q1 [rad],q2 [rad],q3 [rad]", obj.q, "%.12g"), ("x [m],y [m],z [m]", obj.x, "%.12g"),
@@ -387,15 +414,22 @@ def export_csv(obj: Demonstration | Trajectory, path: str | os.PathLike[str]) ->
                 ("q1 [rad],q2 [rad],q3 [rad]", obj.q, "%.12g"),
                 ("qd1 [rad/s],qd2 [rad/s],qd3 [rad/s]", obj.qd, "%.12g"),
                 ("qdd1 [rad/s^2],qdd2 [rad/s^2],qdd3 [rad/s^2]", obj.qdd, "%.12g")]
+    elif _is_run_log(obj):
+        cols = _run_log_columns(obj)
     else:
-        raise InputError(f"export_csv takes a Demonstration or a Trajectory, got {type(obj).__name__}")
+        raise InputError(f"export_csv takes a Demonstration, a Trajectory or a RunLog, got "
+                         f"{type(obj).__name__}")
     header = ",".join(c[0] for c in cols)
     data = np.hstack([np.asarray(c[1], dtype=float) for c in cols])  # counts are exact in float64
     fmt = ",".join(",".join([c[2]] * c[1].shape[1]) for c in cols)
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         fh.write(header + "\n")
         for row in data:
-            fh.write(fmt % tuple(row) + "\n")
+            if np.all(np.isfinite(row)):
+                fh.write(fmt % tuple(row) + "\n")
+            else:  # NaN: an empty field, which spreadsheets read as missing
+                fh.write(",".join("" if not math.isfinite(v) else (f % v) for f, v in
+                                  zip(fmt.split(","), row, strict=True)) + "\n")
     return pathlib.Path(path)
 
 
@@ -406,6 +440,37 @@ JOURNAL_MAGIC = b"FLFDJRNL"
 _RECORD = struct.Struct("<d3iB3x")
 _RECORD_DTYPE = np.dtype([("t", "<f8"), ("ticks", "<i4", (3,)), ("buttons", "u1"), ("pad", "V3")])
 _HEADER_LEN = struct.Struct("<I")
+
+
+def _lock(fh) -> None:
+    """Take the advisory lock (``flock``) a live recorder holds on its journal."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return
+    with contextlib.suppress(OSError):
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def journal_in_use(path: str | os.PathLike[str]) -> bool:
+    """Whether a running recorder (in any process) still holds the journal's lock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return False
+    try:
+        fh = open(path, "rb")
+    except OSError:
+        return False
+    with fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        except OSError:
+            return False
+        fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    return False
 
 
 def journal_path_for(path: str | os.PathLike[str]) -> pathlib.Path:
@@ -477,6 +542,7 @@ class DemonstrationRecorder:
             raise TrajectoryFileError(
                 self.journal_path, "an unfinished recording is here; recover it first "
                 f"(falconlfd recover {self.journal_path}) or delete it") from None
+        _lock(self._fh)  # held while this recorder lives: recover refuses a journal still recorded
         self._fh.write(JOURNAL_MAGIC + _HEADER_LEN.pack(len(header)) + header)
         self._fh.flush()
         os.fsync(self._fh.fileno())
@@ -610,6 +676,11 @@ def recover_recording(journal_path: str | os.PathLike[str]) -> Demonstration:
         samples a demonstration cannot hold (times not increasing ...).
     """
     p = pathlib.Path(journal_path)
+    if p.is_dir():
+        raise TrajectoryFileError(p, "is a directory, not a journal")
+    if journal_in_use(p):
+        raise TrajectoryFileError(p, "a recording is still writing to this journal (its recorder holds "
+                                     "the lock); stop that recording first: it writes its own file")
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
@@ -621,10 +692,14 @@ def recover_recording(journal_path: str | os.PathLike[str]) -> Demonstration:
     off = len(JOURNAL_MAGIC)
     (hlen,) = _HEADER_LEN.unpack_from(raw, off)
     off += _HEADER_LEN.size
+    if hlen > len(raw) - off:
+        raise TrajectoryFileError(p, f"journal header claims {hlen} bytes; the file holds {len(raw) - off}")
     try:
         header = json.loads(raw[off:off + hlen].decode())
     except (ValueError, UnicodeDecodeError):
         raise TrajectoryFileError(p, "journal header is damaged") from None
+    if not isinstance(header, dict) or not isinstance(header.get("meta") or {}, dict):
+        raise TrajectoryFileError(p, "journal header is damaged (not a JSON object with a 'meta' object)")
     if header.get("schema_version") != SCHEMA_VERSION or header.get("record_size") != _RECORD.size:
         raise TrajectoryFileError(p, f"journal schema {header.get('schema_version')!r} / record size "
                                      f"{header.get('record_size')!r} not supported")
@@ -633,10 +708,18 @@ def recover_recording(journal_path: str | os.PathLike[str]) -> Demonstration:
     if n == 0:
         raise TrajectoryFileError(p, "holds no complete sample")
     rec = np.frombuffer(body[:n * _RECORD.size], dtype=_RECORD_DTYPE)
+    t = rec["t"]
+    if n >= 2 and np.all(np.isfinite(t)) and np.all(np.diff(t) > 0):
+        span, step = float(t[-1] - t[0]), float(np.diff(t).min())
+        if abs(float(t[0])) > 1e6 or span > MAX_SPAN or step < MIN_SPACING:
+            raise TrajectoryFileError(p, f"journal sample times span {span:.6g} s from "
+                                         f"{float(t[0]):.6g} s, outside what a recording holds "
+                                         f"(at most {MAX_SPAN:g} s, samples at least {MIN_SPACING:g} s apart)")
     meta = dict(header.get("meta") or {})
     meta["recovered_from"] = str(p)
-    meta.setdefault("notes", "")
-    meta["notes"] = (meta["notes"] + " " if meta["notes"] else "") + \
+    notes = meta.get("notes")
+    notes = notes if isinstance(notes, str) else ""
+    meta["notes"] = (notes + " " if notes else "") + \
         f"recovered from an interrupted recording ({n} samples, started {header.get('started')})"
     try:
         return Demonstration.from_ticks(rec["t"].copy(), rec["ticks"].astype(np.int64),

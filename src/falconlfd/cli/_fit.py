@@ -14,6 +14,13 @@ from typing import Annotated
 import typer
 
 from . import app
+from ._common import Force, bounded, caps, check_outputs
+
+#: Caps of the fit's options (a value beyond them is refused before any work).
+RATE_CAP = (10.0, 10000.0)
+MAX_GAP_CAP = 1.0
+MARGIN_CAP = 10.0
+IDLE_CAP = 0.05
 
 _SMOOTHING_HELP = ("auto (discrepancy principle at the encoder noise level), gcv, "
                    "p=<MATLAB csaps p>, lambda=<scipy lambda>, noise=<metres>")
@@ -29,35 +36,65 @@ def fit(
     output: Annotated[pathlib.Path | None, typer.Option("-o", "--output",
                       help="Trajectory file to write (default: DEMO with suffix .traj.h5).")] = None,
     smoothing: Annotated[str, typer.Option(help=_SMOOTHING_HELP)] = "auto",
-    rate: Annotated[float, typer.Option(help="Output rate in Hz (the control rate).")] = 1000.0,
+    rate: Annotated[float, typer.Option(help=f"Output rate in Hz (the control rate) {caps(*RATE_CAP, 'Hz')}.",
+                                        callback=bounded(*RATE_CAP, "Hz"))] = 1000.0,
     rest_to_rest: Annotated[bool, typer.Option(
         help="Start and end at rest (zero velocity and acceleration), as a replay does.")] = True,
     trim: Annotated[bool, typer.Option(help="Drop the idle stretches before and after the motion.")] = True,
     idle_threshold: Annotated[float, typer.Option(
-        help="Distance from the rest position (m) that counts as motion.")] = 5e-4,
-    max_gap: Annotated[float, typer.Option(help="Longest gap between samples (s) to bridge.")] = 0.05,
-    margin: Annotated[float, typer.Option(help="Rest (s) kept before and after the motion.")] = 0.2,
+        help=f"Distance from the rest position (m) that counts as motion {caps(0, IDLE_CAP, 'm')}, "
+             "above 0.", callback=bounded(0.0, IDLE_CAP, "m", lo_open=True))] = 5e-4,
+    max_gap: Annotated[float, typer.Option(
+        help=f"Longest gap between samples (s) to bridge {caps(0, MAX_GAP_CAP, 's')}, above 0.",
+        callback=bounded(0.0, MAX_GAP_CAP, "s", lo_open=True))] = 0.05,
+    margin: Annotated[float, typer.Option(help=f"Rest (s) kept before and after the motion "
+                                          f"{caps(0, MARGIN_CAP, 's')}.",
+                                          callback=bounded(0.0, MARGIN_CAP, "s"))] = 0.2,
     csv: Annotated[pathlib.Path | None, typer.Option(help="Also export the trajectory as CSV.")] = None,
+    force: Force = False,
 ) -> None:
     """Fit a smoothing-spline trajectory to a demonstration and store it (with its source)."""
+    from ..demonstration import MOVING_SPEED
     from ..fitting import fit_trajectory, parse_smoothing
     from ..storage import export_csv, load_demonstration, save_trajectory
 
     spec = parse_smoothing(smoothing)  # fail on a bad string before reading anything
+    out = output if output is not None else demo.with_name(demo.stem + ".traj.h5")
+    check_outputs([("-o", out), ("--csv", csv)],
+                  [("DEMO", demo)], force=force)
     d = load_demonstration(demo)
     t0 = time.perf_counter()
     traj = fit_trajectory(d, smoothing=spec, rate=rate, rest_to_rest=rest_to_rest, trim=trim,
                           idle_threshold=idle_threshold, max_gap=max_gap, margin=margin)
     elapsed = time.perf_counter() - t0
-    out = output if output is not None else demo.with_name(demo.stem + ".traj.h5")
-    if out.resolve() == demo.resolve():
-        raise typer.BadParameter("the output would overwrite the demonstration", param_hint="-o")
     save_trajectory(traj, out, source=d)
     typer.echo(f"fitted {d.n_samples} samples in {elapsed * 1e3:.1f} ms -> {out} "
                f"({traj.duration:.3f} s at {traj.rate:.6g} Hz, {traj.meta['smoothing']['criterion']})")
+    v0, v1 = d.end_speeds()
+    for label, v, edge in (("starts", v0, 0), ("ends", v1, 1)):
+        if v > MOVING_SPEED:
+            typer.echo(f"warning: the recording {label} while the grip still moves ({v * 1e3:.0f} mm/s)"
+                       + _forced_stop(traj, edge), err=True)
     if csv is not None:
         export_csv(traj, csv)
         typer.echo(f"CSV: {csv}")
+
+
+def _forced_stop(traj, edge: int) -> str:
+    """What rest to rest did at a moving end: over how long it forced the stop, with what peak
+    acceleration."""
+    import numpy as np
+
+    rr = traj.meta.get("rest_to_rest") or {}
+    if not rr.get("enabled"):
+        return ("; the trajectory does not start or end at rest (--no-rest-to-rest): a replay will stop "
+                "it abruptly")
+    w = float(rr.get("window_start_s" if edge == 0 else "window_end_s", 0.0))
+    sel = traj.t <= traj.t[0] + w if edge == 0 else traj.t >= traj.t[-1] - w
+    acc = float(np.linalg.norm(traj.xdd[sel], axis=1).max()) if sel.any() else float("nan")
+    what = "start from rest" if edge == 0 else "stop"
+    return (f"; rest to rest forced the {what} within {w * 1e3:.0f} ms, with a peak acceleration of "
+            f"{acc:.2f} m/s^2 (record a little rest at each end)")
 
 
 def _smoothing_table(meta: dict):
@@ -75,20 +112,44 @@ def _smoothing_table(meta: dict):
     return t
 
 
+def _check_plot(plot: pathlib.Path | None, file: pathlib.Path, force: bool) -> None:
+    from ..errors import InputError
+    from ..figures import PLOT_FORMATS
+
+    if plot is None:
+        return
+    suffix = plot.suffix.lstrip(".").lower()
+    if suffix not in PLOT_FORMATS:
+        raise InputError(f"--plot {plot}: unknown image format {plot.suffix or '(no suffix)'!r}; use "
+                         + ", ".join(f".{f}" for f in PLOT_FORMATS))
+    check_outputs([("--plot", plot)], [("FILE", file)], force=force)
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise InputError("--plot needs matplotlib: pip install 'falconlfd[plot]'") from None
+
+
 @app.command()
 def show(
-    file: Annotated[pathlib.Path, typer.Argument(help="Trajectory or demonstration file (HDF5).")],
+    file: Annotated[pathlib.Path, typer.Argument(help="Trajectory, demonstration or run log file (HDF5).")],
     plot: Annotated[pathlib.Path | None, typer.Option(
-        help="Draw position, velocity, acceleration per axis and the 3-D path into this PNG.")] = None,
+        help="Draw the file into this image (.png, .pdf or .svg): position, velocity, acceleration and "
+             "the 3-D path; for a run log tracking, payload estimate, torques and safety events.")] = None,
+    force: Force = False,
 ) -> None:
-    """Summarise a trajectory (or demonstration) file; optionally plot it."""
+    """Summarise a trajectory, demonstration or run log file; optionally plot it."""
     import numpy as np
     from rich.console import Console
     from rich.table import Table
 
+    from ..loop.runlog import is_run_log
     from ..storage import file_kind, load_demonstration, load_trajectory
 
+    _check_plot(plot, file, force)
     con = Console()
+    if file.is_file() and is_run_log(file):
+        _show_run_log(con, file, plot)
+        return
     kind = file_kind(file)
     traj = load_trajectory(file) if kind == "trajectory" else None
     demo = None
@@ -121,12 +182,18 @@ def show(
         t.add_row("source", f"{src.get('device', '?')}, {src.get('date', '?')}, "
                             f"{(m.get('source') or {}).get('n_samples', '?')} samples")
     if demo is not None and traj is None:
+        from ..demonstration import MOVING_SPEED
+
         gaps = demo.gaps()
         t.add_row("duration", f"{demo.duration:.3f} s ({demo.n_samples} samples, "
                               f"median rate {1.0 / demo.period:.6g} Hz)")
         t.add_row("start", _fmt_point(demo.x[0]))
         t.add_row("end", _fmt_point(demo.x[-1]))
         t.add_row("gaps", f"{gaps.size} (longest {np.diff(demo.t).max() * 1e3:.2f} ms)")
+        v0, v1 = demo.end_speeds()
+        moving = [w for w, v in (("starts", v0), ("ends", v1)) if v > MOVING_SPEED]
+        t.add_row("end speeds", f"{v0 * 1e3:.3g} / {v1 * 1e3:.3g} mm/s"
+                  + (f" (the recording {' and '.join(moving)} in motion)" if moving else ""))
         for key in ("device", "date", "notes"):
             t.add_row(key, str(demo.meta.get(key, "")))
     con.print(t)
@@ -134,6 +201,27 @@ def show(
         con.print(_smoothing_table(traj.meta))
     if plot is not None:
         _plot(plot, traj, demo, str(file))
+        typer.echo(f"plot: {plot}")
+
+
+def _show_run_log(con, file: pathlib.Path, plot: pathlib.Path | None) -> None:
+    from rich.table import Table
+
+    from ..loop import RunLog
+    from ..loop.summary import run_log_summary
+
+    log = RunLog.load(file)
+    t = Table(title=f"{file} (run log)", show_header=False)
+    t.add_column("item")
+    t.add_column("value")
+    for item, value in run_log_summary(log):
+        t.add_row(item, value)
+    con.print(t)
+    if plot is not None:
+        from ..figures import run_log_figure
+
+        limit = log.meta.get("torque_limit")
+        run_log_figure(log, plot, title=str(file), torque_limit=float(limit) if limit is not None else None)
         typer.echo(f"plot: {plot}")
 
 
@@ -190,13 +278,19 @@ def _plot(path: pathlib.Path, traj, demo, title: str) -> None:
 
 @app.command()
 def export(
-    file: Annotated[pathlib.Path, typer.Argument(help="Trajectory or demonstration file (HDF5).")],
+    file: Annotated[pathlib.Path, typer.Argument(help="Trajectory, demonstration or run log file (HDF5).")],
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="CSV file to write.")],
+    force: Force = False,
 ) -> None:
-    """Export a trajectory or demonstration as CSV (for spreadsheets)."""
+    """Export a trajectory, demonstration or run log as CSV (for spreadsheets)."""
+    from ..loop.runlog import RunLog, is_run_log
     from ..storage import export_csv, file_kind, load_demonstration, load_trajectory
 
-    obj = load_trajectory(file) if file_kind(file) == "trajectory" else load_demonstration(file)
+    check_outputs([("-o", output)], [("FILE", file)], force=force)
+    if file.is_file() and is_run_log(file):
+        obj = RunLog.load(file)
+    else:
+        obj = load_trajectory(file) if file_kind(file) == "trajectory" else load_demonstration(file)
     export_csv(obj, output)
     typer.echo(f"wrote {output}")
 
@@ -207,14 +301,25 @@ def recover(
     output: Annotated[pathlib.Path | None, typer.Option(
         "-o", "--output", help="Demonstration file (default: the recording's own target).")] = None,
     keep_journal: Annotated[bool, typer.Option(help="Keep the journal after writing.")] = False,
+    force: Force = False,
 ) -> None:
-    """Turn the journal of an interrupted recording into a demonstration file."""
-    from ..storage import recover_recording, save_demonstration
+    """Turn the journal of an interrupted recording into a demonstration file.
 
-    d = recover_recording(journal)
+    The journal is deleted only once the demonstration is written and reads back complete;
+    a journal that a running recording still holds is refused."""
+    from ..errors import InputError
+    from ..storage import load_demonstration, recover_recording, save_demonstration
+
     name = journal.name[:-len(".journal")] if journal.name.endswith(".journal") else journal.name + ".h5"
     out = output if output is not None else journal.with_name(name)
+    check_outputs([("-o", out)], [("JOURNAL", journal)], force=force)
+    d = recover_recording(journal)
     save_demonstration(d, out)
+    back = load_demonstration(out)
+    if back.n_samples != d.n_samples:  # never delete the journal unless the file is complete
+        raise InputError(f"{out} reads back {back.n_samples} samples, not {d.n_samples}; the journal "
+                         f"{journal} is kept")
     if not keep_journal:
         journal.unlink()
-    typer.echo(f"recovered {d.n_samples} samples ({d.duration:.3f} s) -> {out}")
+    kept = f"; the journal {journal} is kept" if keep_journal else ""
+    typer.echo(f"recovered {d.n_samples} samples ({d.duration:.3f} s) -> {out}{kept}")

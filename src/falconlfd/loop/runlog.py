@@ -276,3 +276,41 @@ def is_run_log(path: str | os.PathLike[str]) -> bool:
             return f.attrs.get("format") == "falconlfd.runlog"
     except (OSError, ValueError):
         return False
+
+
+#: Range of the payload estimate gamma_hat (the paper defines gamma in [0, 1]; the update
+#: law projects onto it).
+GAMMA_RANGE = (0.0, 1.0)
+
+
+def time_at_bounds(values, dt: float, lo: float = GAMMA_RANGE[0], hi: float = GAMMA_RANGE[1],
+                   tol: float = 1e-9) -> dict[str, float | bool | None]:
+    """How long an estimate sat at each bound of its range: ``lower_s``, ``upper_s`` (s),
+    ``at_end`` (``"lower"``, ``"upper"`` or None: the bound it holds on the last row), and
+    ``first_s`` (seconds from the first row to the first row at a bound, None if never).
+    NaN rows (a controller without that estimate) count as neither."""
+    v = np.asarray(values, dtype=float)
+    low = v <= lo + tol
+    up = v >= hi - tol
+    anyb = low | up
+    end = None
+    if v.size and np.isfinite(v[-1]):
+        end = "lower" if low[-1] else "upper" if up[-1] else None
+    first = float(np.argmax(anyb) * dt) if anyb.any() else None
+    return {"lower_s": float(low.sum() * dt), "upper_s": float(up.sum() * dt), "at_end": end,
+            "first_s": first}
+
+
+def bound_message(info: dict, name: str = "gamma_hat", lo: float = GAMMA_RANGE[0],
+                  hi: float = GAMMA_RANGE[1]) -> str | None:
+    """One sentence about an estimate pinned at a bound (None when it never was)."""
+    if not info["lower_s"] and not info["upper_s"]:
+        return None
+    parts = []
+    if info["upper_s"]:
+        parts.append(f"at its upper bound {hi:g} for {info['upper_s']:.3f} s (the payload may be heavier "
+                     "than m_bar allows)")
+    if info["lower_s"]:
+        parts.append(f"at its lower bound {lo:g} for {info['lower_s']:.3f} s")
+    end = f"; it ends at the {info['at_end']} bound" if info["at_end"] else ""
+    return f"{name} was pinned " + " and ".join(parts) + end

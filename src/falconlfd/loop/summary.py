@@ -1,0 +1,104 @@
+"""What a run log says, in a few lines: used by ``falconlfd show`` and the end of a replay.
+
+Only quantities the run has are listed: a PD replay has no payload estimate and no
+sliding variable, a recording has no tracking error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .runlog import PHASE_APPROACH, PHASE_TRAJECTORY, RunLog, bound_message, time_at_bounds
+
+__all__ = ["run_log_summary", "tracking_error", "payload_bounds"]
+
+
+def tracking_error(log: RunLog) -> tuple[float, float, str] | None:
+    """RMS and max distance (m) between the grip and the reference on the trajectory rows,
+    and what the grip position is (``"true"`` from a simulated plant, else ``"measured"``)."""
+    if log.meta.get("mode") != "replay":
+        return None
+    sl = log.rows(PHASE_TRAJECTORY)
+    if not sl.any():
+        return None
+    x = log.truth_x[sl] if log.has_truth and np.all(np.isfinite(log.truth_x[sl])) else log.x[sl]
+    err = np.linalg.norm(x - log.x_d[sl], axis=1)
+    err = err[np.isfinite(err)]
+    if not err.size:
+        return None
+    what = "true" if log.has_truth else "measured"
+    return float(np.sqrt(np.mean(err ** 2))), float(err.max()), what
+
+
+def payload_bounds(log: RunLog) -> dict | None:
+    """:func:`~falconlfd.loop.runlog.time_at_bounds` of gamma_hat over the run, or None when
+    the controller has no payload estimate (NaN throughout) or does not adapt it."""
+    g = np.asarray(log.gamma_hat)[: log.n]
+    fin = g[np.isfinite(g)]
+    if not fin.size or np.ptp(fin) == 0.0:
+        return None
+    return time_at_bounds(g, log.dt)
+
+
+def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
+    """(item, value) rows describing a run log."""
+    m = log.meta
+    n = log.n
+    rows = [("mode", str(m.get("mode", "?"))), ("plant", str(m.get("plant", "?"))),
+            ("controller", str(m.get("controller", "?"))),
+            ("cycles", f"{n} ({n * log.dt:.3f} s at {1.0 / log.dt:.6g} Hz, "
+                       f"{'real' if log.realtime else 'virtual'} time)")]
+    reason = str(m.get("stop_reason", "?"))
+    rows.append(("ended", reason + (f" ({m['error']})" if m.get("error") else "")))
+    if m.get("mode") == "replay":
+        n_app = int(log.rows(PHASE_APPROACH).sum())
+        gap = m.get("start_gap")
+        app = f"{n_app * log.dt:.3f} s" + (f" from {float(gap) * 1e3:.1f} mm away" if gap is not None else "")
+        if m.get("approach_lengthened_from") is not None:
+            app += f" (lengthened from {float(m['approach_lengthened_from']):g} s for the speed limit)"
+        rows.append(("approach", app))
+    if m.get("mode") == "record" and m.get("samples") is not None:
+        rows.append(("samples recorded", str(m["samples"])))
+    te = tracking_error(log)
+    if te is not None:
+        rows.append(("tracking error",
+                     f"rms {te[0] * 1e3:.3f} mm, max {te[1] * 1e3:.3f} mm ({te[2]} position)"))
+    g = np.asarray(log.gamma_hat)[:n]
+    if np.any(np.isfinite(g)):
+        fin = np.isfinite(g)
+        gf = g[fin]
+        rows.append(("payload estimate", f"gamma_hat {gf[0]:.3f} -> {gf[-1]:.3f} (range {gf.min():.3f} to "
+                                         f"{gf.max():.3f}; m_hat at the end {log.m_hat[:n][fin][-1]:.0f})"))
+        b = payload_bounds(log)
+        msg = bound_message(b) if b is not None else None
+        if msg:
+            rows.append(("estimate at a bound", msg))
+    events = []
+    if reason.startswith("safety:"):
+        trig = reason[len("safety:"):].strip()
+        events.append(f"stop by {trig} at t = {log.t[n - 1]:.3f} s" if n else reason)
+    lim = m.get("torque_limit")
+    if n:
+        tau = np.abs(np.asarray(log.tau)[:n])
+        peak = float(np.nanmax(tau)) if np.any(np.isfinite(tau)) else float("nan")
+        if lim is not None:
+            clamped = int(np.count_nonzero(np.nanmax(tau, axis=1) > float(lim)))
+            events.append(f"torque clamped at {float(lim):g} counts in {clamped} cycles (peak {peak:.0f})")
+        else:
+            events.append(f"peak torque {peak:.0f} counts")
+        v = np.asarray(log.truth_v if log.has_truth else log.v)[:n]
+        speed = np.linalg.norm(v, axis=1)
+        if np.any(np.isfinite(speed)):
+            vmax = float(np.nanmax(speed))
+            slim = m.get("speed_limit")
+            events.append(f"peak speed {vmax * 1e3:.0f} mm/s" + (f" (limit {float(slim) * 1e3:.0f} mm/s)"
+                                                               if slim is not None else ""))
+    rows.append(("safety", "; ".join(events) if events else "no event"))
+    st = log.period_stats()
+    if n > 1:
+        if log.realtime:
+            rows.append(("timing", f"period p50 {st['period_p50'] * 1e3:.3f} ms, error p99 "
+                                   f"{st['error_p99'] * 1e6:.0f} us, missed deadlines {int(st['missed'])}"))
+        else:
+            rows.append(("timing", f"compute p50 {st['compute_p50'] * 1e6:.0f} us per cycle"))
+    return rows
