@@ -714,7 +714,8 @@ def recover_recording(journal_path: str | os.PathLike[str]) -> Demonstration:
         if abs(float(t[0])) > 1e6 or span > MAX_SPAN or step < MIN_SPACING:
             raise TrajectoryFileError(p, f"journal sample times span {span:.6g} s from "
                                          f"{float(t[0]):.6g} s, outside what a recording holds "
-                                         f"(at most {MAX_SPAN:g} s, samples at least {MIN_SPACING:g} s apart)")
+                                         f"(at most {MAX_SPAN:g} s, samples at least {MIN_SPACING:g} s "
+                                         "apart)")
     meta = dict(header.get("meta") or {})
     meta["recovered_from"] = str(p)
     notes = meta.get("notes")
