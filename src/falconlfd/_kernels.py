@@ -19,11 +19,11 @@ import os
 
 import numpy as np
 
-from .geometry import _A, _B, _C, _CP, _DE, _F, _R, _S, _SINGULAR, _SP
+from .geometry import _A, _B, _C, _CP, _DE, _F, _R, _S, _SINGULAR, _SP, HOME
 
 __all__ = [
     "JIT", "leg", "ik_jac", "ik_jac_jdot", "jdot", "solve3", "solve3T", "fk",
-    "ik_point", "jac_point", "jdot_point", "ik_jac_jdot_point", "fk_point",
+    "fk_track", "ik_point", "jac_point", "jdot_point", "ik_jac_jdot_point", "fk_point",
     "ik_batch", "jac_batch", "ik_jac_batch", "jdot_batch", "cartesian_model", "cartesian_model_point",
     "P_CM", "P_CI", "P_CS", "P_CD", "P_M", "P_G", "P_SINPHI", "P_VARPHI", "P_SIZE",
 ]
@@ -48,6 +48,7 @@ if os.environ.get("FALCONLFD_JIT", "1") != "0":
 
 _CP0, _CP1, _CP2 = _CP
 _SP0, _SP1, _SP2 = _SP
+_HX, _HY, _HZ = HOME
 
 # The parameter vector ``P`` of the kernels, :func:`falconlfd.dynamics.params_vector`: first
 # the regressor's theta in the order of :data:`falconlfd.dynamics.PARAMETER_NAMES`, then the
@@ -249,13 +250,13 @@ def fk(q0, q1, q2, x, y, z, tol, max_iter, max_halvings, p, J):
     is of order ``|dx|^2``). Otherwise it steps, halving the step up to ``max_halvings``
     times while it leaves the reach or raises the residual (libnifalcon's fixed 0.5 gain,
     made adaptive); a step shorter than 1 mm is taken as soon as it stays in reach.
-    An unreachable start falls back to the mid-workspace point (0, 0, 0.11).
+    An unreachable start falls back to the mid-workspace point ``HOME`` (0, 0, 0.11).
     """
     qk = np.empty(3)
     dx = np.empty(3)
     Jn = np.empty((3, 3))
     if not ik_jac(x, y, z, qk, J):
-        x, y, z = 0.0, 0.0, 0.11
+        x, y, z = _HX, _HY, _HZ
         ik_jac(x, y, z, qk, J)
     res = max(abs(q0 - qk[0]), max(abs(q1 - qk[1]), abs(q2 - qk[2])))
     for it in range(1, max_iter + 1):
@@ -370,6 +371,23 @@ def fk_point(q, guess, tol, max_iter, max_halvings, p):
     J = np.empty((3, 3))
     it, res, ok = fk(q[0], q[1], q[2], guess[0], guess[1], guess[2], tol, max_iter, max_halvings, p, J)
     return ok
+
+
+@jit
+def fk_track(q0, q1, q2, p, J, tol, max_iter, max_halvings):
+    """One step of the encoder tracker: :func:`fk` warm-started from ``p`` (3,), retried
+    once from ``HOME`` when that fails. On success ``p`` holds the new point (and ``J`` the
+    Jacobian at the last iterate); on failure ``p`` is left unchanged.
+
+    Returns ``(iterations, residual, converged)``, iterations of both attempts counted."""
+    out = np.empty(3)
+    it, res, ok = fk(q0, q1, q2, p[0], p[1], p[2], tol, max_iter, max_halvings, out, J)
+    if not ok:
+        it2, res, ok = fk(q0, q1, q2, _HX, _HY, _HZ, tol, max_iter, max_halvings, out, J)
+        it += it2
+    if ok:
+        p[0], p[1], p[2] = out[0], out[1], out[2]
+    return it, res, ok
 
 
 @jit

@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from .errors import ConvergenceError, InputError
-from .kinematics import HOME, ticks_to_angles
+from .kinematics import FK_SETTINGS, FKSettings, ticks_to_angles
+from .tracker import EncoderTracker
 
 __all__ = ["Demonstration", "MIN_DEMO_SAMPLES", "track_forward_kinematics", "default_meta", "check_times"]
 
@@ -59,18 +60,20 @@ def default_meta(t: np.ndarray | None = None, meta: dict[str, Any] | None = None
     return out
 
 
-def track_forward_kinematics(q: np.ndarray, guess=None, *, tol: float = 1e-10, max_iter: int = 30,
-                             max_halvings: int = 12) -> np.ndarray:
+def track_forward_kinematics(q: np.ndarray, guess=None, *, settings: FKSettings = FK_SETTINGS) -> np.ndarray:
     """Forward kinematics along a sampled path, each sample warm-started from the previous one.
+
+    The package's encoder tracker (:class:`~falconlfd.tracker.EncoderTracker`) run over the
+    samples: a failed warm start is retried once from :data:`~falconlfd.geometry.HOME`.
 
     Parameters
     ----------
     q : ndarray, shape (N, 3)
         Actuated angles (rad), consecutive samples of one motion.
     guess : array-like, shape (3,), optional
-        Start of the first solve (m); default :data:`~falconlfd.kinematics.HOME`.
-    tol, max_iter, max_halvings
-        As :func:`falconlfd.kinematics.forward_kinematics`.
+        Start of the first solve (m); default :data:`~falconlfd.geometry.HOME`.
+    settings : FKSettings
+        Solver constants; default :data:`~falconlfd.kinematics.FK_SETTINGS`.
 
     Returns
     -------
@@ -82,26 +85,16 @@ def track_forward_kinematics(q: np.ndarray, guess=None, *, tol: float = 1e-10, m
     ConvergenceError
         Naming the first sample whose angles no reachable point matches.
     """
-    from . import _kernels
-
     q = np.ascontiguousarray(q, dtype=float)
     x = np.empty_like(q)
-    p = np.empty(3)
-    J = np.empty((3, 3))
-    g = np.asarray(HOME if guess is None else guess, dtype=float)
-    g0, g1, g2 = float(g[0]), float(g[1]), float(g[2])
-    fk = _kernels.fk
+    tr = EncoderTracker(settings, guess)
     for i in range(q.shape[0]):
-        it, res, ok = fk(q[i, 0], q[i, 1], q[i, 2], g0, g1, g2, tol, max_iter, max_halvings, p, J)
-        if not ok and i > 0:  # a bad warm start: retry from the middle of the workspace
-            it, res, ok = fk(q[i, 0], q[i, 1], q[i, 2], HOME[0], HOME[1], HOME[2], tol, max_iter,
-                             max_halvings, p, J)
-        if not ok:
+        if not tr.solve(q[i]):
             raise ConvergenceError(
                 f"forward kinematics failed at sample {i} (q = {np.array2string(q[i], precision=5)} rad):"
-                " these encoder counts match no reachable point (is the device homed?)", res, it)
-        x[i] = p
-        g0, g1, g2 = p[0], p[1], p[2]
+                " these encoder counts match no reachable point (is the device homed?)",
+                tr.residual, tr.iterations)
+        x[i] = tr.p
     return x
 
 

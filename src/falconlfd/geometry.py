@@ -26,10 +26,8 @@ class Geometry:
 
 #: The Falcon's geometry.
 GEOMETRY = Geometry()
-#: Mid-workspace point, the cold start of forward kinematics (m).
-HOME = (0.0, 0.0, 0.11)
-
-#: Mid-workspace point, the cold start of forward kinematics (m).
+#: Mid-workspace point (m): the cold start of forward kinematics, the simulator's start and
+#: the tracker's first guess. The one home position of the package.
 HOME = (0.0, 0.0, 0.11)
 
 # Encoder (FALCON.md section 5): theta1 [deg] = 35 + ticks * (0.01425 / 1280) / (0.110 / 360)

@@ -77,6 +77,8 @@ __all__ = [
     "GEOMETRY",
     "HOME",
     "FKResult",
+    "FKSettings",
+    "FK_SETTINGS",
     "leg_angles",
     "inverse_kinematics",
     "jacobian",
@@ -401,6 +403,47 @@ def _jacobian_derivative_numpy(p, v) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 # forward kinematics (public)
 @dataclass(frozen=True)
+class FKSettings:
+    """Solver constants of forward kinematics, in one place for every user.
+
+    :func:`forward_kinematics` takes its defaults from :data:`FK_SETTINGS`, and so does the
+    encoder tracker (:class:`falconlfd.tracker.EncoderTracker`) that the controllers, the
+    safety layer, the loop and demonstrations use.
+
+    Attributes
+    ----------
+    tol : float
+        Stop when the Newton correction is at most ``tol`` metres in every axis; the point
+        returned adds that correction, so its error is of order ``tol**2``.
+    max_iter : int
+        Newton iterations per attempt.
+    max_halvings : int
+        How often a step may be halved when it leaves the reach or raises the residual.
+    continuation_steps : int
+        Stages of the joint-space continuation retry of :func:`forward_kinematics` from
+        the mid-workspace pose (0 disables it). The tracker retries once from :data:`HOME`
+        instead.
+    """
+
+    tol: float = 1e-9
+    max_iter: int = 30
+    max_halvings: int = 12
+    continuation_steps: int = 8
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.tol, (int, float)) and math.isfinite(self.tol) and self.tol > 0.0):
+            raise InputError(f"tol must be positive, got {self.tol!r}")
+        for name, low in (("max_iter", 1), ("max_halvings", 0), ("continuation_steps", 0)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < low:
+                raise InputError(f"{name} must be an integer of at least {low}, got {v!r}")
+
+
+#: The solver constants every forward kinematics in the package uses by default.
+FK_SETTINGS = FKSettings()
+
+
+@dataclass(frozen=True)
 class FKResult:
     """Outcome of :func:`forward_kinematics_result`.
 
@@ -446,9 +489,10 @@ def _check_fk_args(q, guess, tol, max_iter, max_halvings, continuation_steps=0):
     return q, g
 
 
-def forward_kinematics_result(q: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-9,
-                              max_iter: int = 30, max_halvings: int = 12,
-                              continuation_steps: int = 8) -> FKResult:
+def forward_kinematics_result(q: ArrayLike, guess: ArrayLike | None = None, *,
+                              tol: float = FK_SETTINGS.tol, max_iter: int = FK_SETTINGS.max_iter,
+                              max_halvings: int = FK_SETTINGS.max_halvings,
+                              continuation_steps: int = FK_SETTINGS.continuation_steps) -> FKResult:
     """Forward kinematics by damped Newton-Raphson, reporting iterations and residual.
 
     Same arguments as :func:`forward_kinematics`; never raises on non-convergence (look at
@@ -479,9 +523,9 @@ def forward_kinematics_result(q: ArrayLike, guess: ArrayLike | None = None, *, t
     return FKResult(p, int(it), float(res), bool(ok))
 
 
-def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-9,
-                       max_iter: int = 30, max_halvings: int = 12,
-                       continuation_steps: int = 8) -> np.ndarray:
+def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: float = FK_SETTINGS.tol,
+                       max_iter: int = FK_SETTINGS.max_iter, max_halvings: int = FK_SETTINGS.max_halvings,
+                       continuation_steps: int = FK_SETTINGS.continuation_steps) -> np.ndarray:
     """End-effector position for actuated angles ``q`` (no closed form exists).
 
     Solves ``inverse_kinematics(p) = q`` by Newton-Raphson with the analytic Jacobian

@@ -24,9 +24,17 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Reading", "Plant", "check_plant", "PlantError"]
+__all__ = ["Reading", "Plant", "check_plant", "PlantError", "LED_GREEN", "LED_BLUE", "LED_RED", "LED_MASK"]
 
 from .errors import FalconError
+
+#: LED bits of the Falcon (FALCON.md section 9), the ``leds`` argument of :meth:`Plant.step`:
+#: the one definition (the USB protocol, the loop and the safety layer use these).
+LED_GREEN = 0x02
+LED_BLUE = 0x04
+LED_RED = 0x08
+#: Every LED bit.
+LED_MASK = LED_GREEN | LED_BLUE | LED_RED
 
 
 class PlantError(FalconError, RuntimeError):

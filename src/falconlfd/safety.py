@@ -49,8 +49,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import InputError
-from .kinematics import WORKSPACE_BOX, ticks_to_angles
-from .plant import Plant, PlantError, Reading
+from .kinematics import WORKSPACE_BOX
+from .plant import LED_RED, Plant, PlantError, Reading
+from .tracker import EncoderTracker
 from .units import FIRMWARE_LIMIT
 
 __all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS"]
@@ -59,7 +60,6 @@ __all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS"]
 TRIGGERS = ("torque", "watchdog", "workspace", "speed", "estop", "homing", "controller", "plant",
             "interrupt")
 
-_LED_RED = 0x08
 #: Attribute of the wrapped plant that carries a latched stop across wrappers.
 _PLANT_LATCH = "_falconlfd_safety_latch"
 
@@ -172,9 +172,7 @@ class SafePlant:
         self._last: float | None = None
         self._zero = np.zeros(3)
         self._tau = np.zeros(3)
-        self._guess = np.array([0.0, 0.0, 0.11])
-        self._p = np.empty(3)
-        self._J = np.empty((3, 3))
+        self._tracker = EncoderTracker()
         self.position = np.full(3, np.nan)
         self._v_f = np.zeros(3)
         self.speed = 0.0
@@ -186,9 +184,6 @@ class SafePlant:
         self._closed = False
         self._hb: threading.Thread | None = None
         self._hb_stop = threading.Event()
-        from . import _kernels
-
-        self._fk = _kernels.fk
 
     # ---- the protocol --------------------------------------------------------------------
     def reset(self) -> Reading:
@@ -303,7 +298,7 @@ class SafePlant:
 
     def _write_zero_quietly(self, failure: BaseException | None = None) -> None:
         try:
-            self.write_zero(_LED_RED)
+            self.write_zero(LED_RED)
         except Exception as exc:  # the plant is failing already; keep the first error in front
             for err in (self.latched, failure):  # the stop, and the failure that caused it
                 if err is not None:
@@ -338,15 +333,11 @@ class SafePlant:
             self.trip("estop", f"emergency-stop grip button pressed (buttons 0x{r.buttons:x})")
         if not r.homed:
             return  # un-homed positions are meaningless; the loop refuses such a start
-        q = ticks_to_angles(np.asarray(r.ticks))
-        g = self._guess
-        _, _, ok = self._fk(q[0], q[1], q[2], g[0], g[1], g[2], 1e-9, 30, 12, self._p, self._J)
-        p = self._p
-        if not ok:
+        if not self._tracker.update(r.ticks):
             if self._box is not None:
                 self.trip("workspace", f"the encoder ticks {r.ticks} match no reachable position")
             return
-        g[:] = p
+        p = self._tracker.p
         box = self._box
         if box is not None:
             for axis, (lo, hi) in enumerate(box):

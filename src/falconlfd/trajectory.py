@@ -30,7 +30,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["MIN_TRAJECTORY_SAMPLES", "Trajectory", "minimum_jerk_trajectory"]
+__all__ = ["MIN_TRAJECTORY_SAMPLES", "Trajectory", "minimum_jerk_profile", "minimum_jerk",
+           "minimum_jerk_trajectory"]
 
 #: Fewest samples a trajectory may hold.
 MIN_TRAJECTORY_SAMPLES = 2
@@ -198,11 +199,68 @@ class Trajectory:
                 f"rate={self.rate:.6g} Hz)")
 
 
+def minimum_jerk_profile(s, duration: float = 1.0):
+    r"""The minimum-jerk blend :math:`\beta(\sigma) = 10\sigma^3 - 15\sigma^4 + 6\sigma^5` and
+    its first two time derivatives, for :math:`\sigma = t / T \in [0, 1]`.
+
+    .. math::
+        \dot\beta = 30\sigma^2 (1 - \sigma)^2 / T, \quad
+        \ddot\beta = 60\sigma (1 - \sigma)(1 - 2\sigma) / T^2
+
+    (Flash and Hogan 1985, doi:10.1523/JNEUROSCI.05-07-01688.1985): rest to rest, zero
+    velocity and acceleration at both ends. The package's one minimum-jerk helper: the
+    loop's approach (:func:`minimum_jerk`), scripted trajectories
+    (:func:`minimum_jerk_trajectory`) and the fit's blends into rest use it.
+
+    Parameters
+    ----------
+    s : float or ndarray
+        Normalised time sigma (not clipped).
+    duration : float
+        T (s); 1 gives derivatives with respect to sigma.
+
+    Returns
+    -------
+    beta, beta_dot, beta_ddot : float or ndarray
+        Same shape as ``s``. Plain arithmetic, so a float in gives floats out (no
+        allocation on the loop's thread).
+    """
+    b = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    b1 = 30.0 * s * s * (1.0 - s) * (1.0 - s) / duration
+    b2 = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (duration * duration)
+    return b, b1, b2
+
+
+def minimum_jerk(p0: np.ndarray, p1: np.ndarray, T: float, t: float,
+                 out: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    r"""Rest-to-rest minimum-jerk motion from ``p0`` to ``p1`` in ``T`` seconds, at ``t``.
+
+    .. math::
+        x(t) = p_0 + (p_1 - p_0)\,\beta(t / T)
+
+    with :func:`minimum_jerk_profile`. Writes position, velocity and acceleration into the
+    three arrays of ``out`` (no allocation: the loop's approach calls it every cycle); holds
+    the end points outside [0, T].
+    """
+    x, xd, xdd = out
+    if t <= 0.0 or T <= 0.0 or t >= T:
+        x[:] = p0 if (t <= 0.0 and T > 0.0) else p1
+        xd[:] = 0.0
+        xdd[:] = 0.0
+        return
+    a, b, c = minimum_jerk_profile(t / T, T)
+    d = p1 - p0
+    np.multiply(d, a, out=x)
+    x += p0
+    np.multiply(d, b, out=xd)
+    np.multiply(d, c, out=xdd)
+
+
 def minimum_jerk_trajectory(start, end, duration: float, *, rate: float = 1000.0,
                             t0: float = 0.0) -> Trajectory:
     """A rest-to-rest minimum-jerk straight line from ``start`` to ``end`` (no fitting).
 
-    Position :math:`x(s) = x_0 + (10 s^3 - 15 s^4 + 6 s^5)(x_1 - x_0)`, ``s = (t - t0) /
+    Position :math:`x(s) = x_0 + \beta(s)(x_1 - x_0)` (:func:`minimum_jerk_profile`), ``s = (t - t0) /
     duration``, sampled at ``rate``; the joint-space columns follow from the kinematics
     (``qd = J xd``, ``qdd = J xdd + J_dot xd``). For tests, benchmarks and scripted moves.
 
@@ -219,10 +277,7 @@ def minimum_jerk_trajectory(start, end, duration: float, *, rate: float = 1000.0
     p1 = np.asarray(end, dtype=float)
     dt = 1.0 / rate
     t = np.arange(0.0, duration + dt / 2, dt)
-    s = t / duration
-    a = s**3 * (10 - 15 * s + 6 * s * s)
-    b = 30 * s**2 * (1 - s) ** 2 / duration
-    c = 60 * s * (1 - s) * (1 - 2 * s) / duration**2
+    a, b, c = minimum_jerk_profile(t / duration, duration)
     d = p1 - p0
     x, xd, xdd = p0 + a[:, None] * d, b[:, None] * d, c[:, None] * d
     q, J = inverse_kinematics_and_jacobian(x)

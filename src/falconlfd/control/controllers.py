@@ -23,14 +23,16 @@ Gains and their justification (docs/control.md has the full argument):
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from ..dynamics import PAPER_PARAMETERS, DynamicParameters, params_vector
 from ..errors import FalconError, InputError
 from ..estimation import VelocityEstimator
-from ..kinematics import _OFFSET_RAD, _RAD_PER_TICK, forward_kinematics
+from ..kinematics import FK_SETTINGS, forward_kinematics
 from ..plant import Reading
+from ..tracker import EncoderTracker
 from . import laws
 from .base import ControllerState
 
@@ -73,12 +75,17 @@ def _diag3(value, name: str) -> np.ndarray:
 
 
 class _Measured:
-    """Shared measurement pipeline: ticks -> q -> (x, v, J, J_dot) with a velocity estimator."""
+    """Shared measurement pipeline: ticks -> q -> (x, v, J, J_dot) with a velocity estimator.
+
+    Angles and position come from the package's one encoder tracker
+    (:class:`~falconlfd.tracker.EncoderTracker`, solver constants
+    :data:`~falconlfd.kinematics.FK_SETTINGS` with the tolerance ``fk_tol``)."""
 
     def __init__(self, params: DynamicParameters, estimator: str | VelocityEstimator, fk_tol: float,
                  dt: float) -> None:
         if not (fk_tol > 0):
             raise InputError(f"fk_tol must be positive, got {fk_tol!r}")
+        self.tracker = EncoderTracker(replace(FK_SETTINGS, tol=float(fk_tol)))
         if not (0 < dt <= 0.1):
             raise InputError(f"dt must be in (0, 0.1] s, got {dt!r}")
         self.params = params
@@ -89,42 +96,35 @@ class _Measured:
         self.fk_tol = float(fk_tol)
         self.dt = float(dt)
         self.state = ControllerState()
-        self._q = np.empty(3)
-        self._x = np.empty(3)
+        tr = self.tracker
+        self._q, self._x, self._J = tr.q, tr.p, tr.J  # the tracker's arrays, updated in place
         self._v = np.empty(3)
-        self._J = np.empty((3, 3))
         self._Jd = np.empty((3, 3))
-        self._guess = np.empty(3)
         self._t_prev = math.nan
 
-    def _angles(self, r: Reading) -> np.ndarray:
-        if r.q is not None:
-            self._q[:] = r.q
-        else:
-            tk = r.ticks
-            self._q[0] = _OFFSET_RAD + _RAD_PER_TICK * tk[0]
-            self._q[1] = _OFFSET_RAD + _RAD_PER_TICK * tk[1]
-            self._q[2] = _OFFSET_RAD + _RAD_PER_TICK * tk[2]
-        return self._q
-
     def reset(self, reading: Reading) -> None:
-        q = self._angles(reading)
-        try:
-            self._guess[:] = forward_kinematics(q)
+        tr = self.tracker
+        q = tr.reading_angles(reading)
+        try:  # a cold start: the checked solver with its continuation retry
+            tr.reset(forward_kinematics(q, tol=tr.settings.tol, max_iter=tr.settings.max_iter,
+                                        max_halvings=tr.settings.max_halvings,
+                                        continuation_steps=tr.settings.continuation_steps))
         except FalconError as exc:
             raise ControllerError(f"cannot locate the grip from the encoders at reset: {exc}") from exc
         self.estimator.reset()
         self._t_prev = math.nan
-        self.state = ControllerState(t=reading.t, x=self._guess.copy(), v=np.zeros(3))
+        self.state = ControllerState(t=reading.t, x=tr.p.copy(), v=np.zeros(3))
 
     def _measure(self, r: Reading) -> float:
         """Update x, v, J, J_dot from the reading; return the time step since the last one."""
-        q = self._angles(r)
+        tr = self.tracker
+        q = tr.reading_angles(r)
         qd = self.estimator.update(r.t, q, r.qd)
-        if not laws.measure(q, qd, self._guess, self.fk_tol, self._x, self._v, self._J, self._Jd):
+        if not tr.solve(q):
             raise ControllerError(f"forward kinematics failed at t = {r.t:.3f} s for ticks {r.ticks} "
                                   "(grip outside the reach, or encoders not homed)")
-        self._guess[:] = self._x
+        if not laws.rates(qd, self._x, self._J, self._v, self._Jd):
+            raise ControllerError(f"singular pose at t = {r.t:.3f} s, x = {self._x}")
         h = r.t - self._t_prev
         self._t_prev = r.t
         if not (0.0 < h < 5.0 * self.dt):
@@ -173,7 +173,8 @@ class TrackingController(_Measured):
     dt : float
         Nominal control period (s), used for the first step and after a gap.
     fk_tol : float
-        Forward kinematics tolerance (m).
+        Forward kinematics tolerance (m) of the encoder tracker; the other solver constants
+        are :data:`~falconlfd.kinematics.FK_SETTINGS`'s.
     """
 
     name = "tracking"
@@ -183,7 +184,7 @@ class TrackingController(_Measured):
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
                  friction_eps: float = 0.05, friction_correction_eps: float | None = 0.1,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
-                 fk_tol: float = 1e-10) -> None:
+                 fk_tol: float = FK_SETTINGS.tol) -> None:
         super().__init__(params, estimator, fk_tol, dt)
         self.Lambda = _diag3(Lambda, "Lambda")
         self.K_d = _diag3(K_d, "K_d")
@@ -281,7 +282,7 @@ class PDController(_Measured):
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, K_p=4.0e5, K_v=4.0e3,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
-                 fk_tol: float = 1e-10) -> None:
+                 fk_tol: float = FK_SETTINGS.tol) -> None:
         super().__init__(params, estimator, fk_tol, dt)
         self.K_p = _diag3(K_p, "K_p")
         self.K_v = _diag3(K_v, "K_v")
@@ -313,7 +314,7 @@ class GravityCompensation(_Measured):
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
-                 fk_tol: float = 1e-10) -> None:
+                 fk_tol: float = FK_SETTINGS.tol) -> None:
         super().__init__(params, estimator, fk_tol, dt)
         self._tau = np.empty(3)
 

@@ -52,17 +52,13 @@ import numpy as np
 
 from .. import _kernels as K
 
-__all__ = ["tracking_step", "pd_step", "gravity_step", "measure"]
+__all__ = ["tracking_step", "pd_step", "gravity_step", "rates"]
 
 
 @K.jit
-def measure(q, qd, guess, tol, x, v, J, Jd):
-    """Position from angles by warm-started FK, velocity ``v = J^-1 qd``, and J, J_dot at
-    (x, v). Returns False when FK fails or the pose is singular."""
-    it, res, ok = K.fk(q[0], q[1], q[2], guess[0], guess[1], guess[2], tol, 20, 8, x, J)
-    if not ok:
-        return False
-    # J from FK is at the last iterate, within tol of x: good for the rate map
+def rates(qd, x, J, v, Jd):
+    """Velocity ``v = J^-1 qd`` and J_dot at (x, v), with ``J`` the encoder tracker's Jacobian
+    at ``x`` (:class:`falconlfd.tracker.EncoderTracker`). False when the pose is singular."""
     if not K.solve3(J, qd[0], qd[1], qd[2], v):
         return False
     return K.jdot(x[0], x[1], x[2], v[0], v[1], v[2], J, Jd)

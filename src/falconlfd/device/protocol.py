@@ -30,6 +30,8 @@ clamps them (a 16-bit wrap-around would reverse the force).
 
 from __future__ import annotations
 
+from ..plant import LED_BLUE, LED_GREEN, LED_MASK, LED_RED
+
 __all__ = [
     "VENDOR_ID",
     "PRODUCT_ID",
@@ -67,9 +69,7 @@ DESCRIPTION = "FALCON HAPTIC"
 PACKET_SIZE = 16
 _START, _END, _OFF = 0x3C, 0x3E, 0x41
 
-#: LED bits of the info byte (host to device).
-LED_GREEN, LED_BLUE, LED_RED = 0x02, 0x04, 0x08
-LED_MASK = LED_GREEN | LED_BLUE | LED_RED
+# LED bits of the info byte (host to device): the plant protocol's (falconlfd.plant).
 #: Homing-mode bit of the info byte (host to device).
 HOMING_MODE = 0x01
 #: Grip buttons: low nibble of the device's info value.

@@ -47,7 +47,7 @@ import numpy as np
 from .. import __version__
 from ..demonstration import Demonstration
 from ..errors import InputError
-from ..trajectory import Trajectory
+from ..trajectory import Trajectory, minimum_jerk_profile
 from ._joint import joint_space
 from ._noise import difference_noise_std, encoder_noise_std
 from ._prepare import (
@@ -86,14 +86,6 @@ _REST_TOL_FRACTION = 0.02
 DETECT_WINDOW = 0.1
 
 
-def _smoothstep(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """beta(s) = 10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives in s."""
-    b = s ** 3 * (10.0 + s * (-15.0 + 6.0 * s))
-    b1 = 30.0 * s ** 2 * (1.0 - s) ** 2
-    b2 = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s)
-    return b, b1, b2
-
-
 def _blend_to_rest(t: np.ndarray, X: np.ndarray, V: np.ndarray, A: np.ndarray, w0: float, w1: float):
     """Blend into rest over the first ``w0`` and last ``w1`` seconds; returns rest points."""
     rests = []
@@ -104,7 +96,7 @@ def _blend_to_rest(t: np.ndarray, X: np.ndarray, V: np.ndarray, A: np.ndarray, w
         sign = 1.0 if side == 0 else -1.0
         f, fd, fdd = X[sel], V[sel], A[sel]
         xr = f.mean(axis=0)
-        b, b1, b2 = _smoothstep(s)
+        b, b1, b2 = minimum_jerk_profile(s)
         b, b1, b2 = b[:, None], sign * b1[:, None] / w, b2[:, None] / (w * w)
         d = f - xr
         X[sel] = xr + b * d

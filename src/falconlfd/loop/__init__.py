@@ -42,8 +42,9 @@ exit path), ``_realtime`` (the pacer, the real-time process state, signal handli
 
 from __future__ import annotations
 
+from ..plant import LED_BLUE, LED_GREEN, LED_RED
 from ._realtime import MAX_BEHIND, SPIN
-from ._run import LED_BLUE, LED_GREEN, LED_RED, NotHomedError
+from ._run import NotHomedError
 from .modes import Recording, minimum_jerk, run_record, run_replay
 from .runlog import (
     PHASE_APPROACH,

@@ -16,9 +16,6 @@ from ..plant import PlantError, Reading
 from ._realtime import _Pacer
 from .runlog import RunLog
 
-#: LED bits of the Falcon (FALCON.md section 9); the loop shows its state with them.
-LED_GREEN, LED_BLUE, LED_RED = 0x02, 0x04, 0x08
-
 
 class NotHomedError(PlantError):
     """The plant reports un-homed encoders: positions would be meaningless."""
@@ -71,25 +68,18 @@ def _check_homed(r: Reading, plant) -> None:
 
 
 class _Fk:
-    """Warm-started forward kinematics of the ticks (for rows without a controller)."""
+    """Positions of the ticks for rows without a controller: the encoder tracker, NaN on failure."""
 
     def __init__(self) -> None:
-        from .. import _kernels, kinematics
+        from ..tracker import EncoderTracker
 
-        self._fk = _kernels.fk
-        self._ticks_to_angles = kinematics.ticks_to_angles
-        self.guess = np.array([0.0, 0.0, 0.11])
-        self.J = np.empty((3, 3))
-        self.p = np.empty(3)
+        self.tracker = EncoderTracker()
 
     def __call__(self, ticks) -> np.ndarray:
         """Position (m) for encoder ``ticks``; NaN where forward kinematics fails."""
-        q = self._ticks_to_angles(np.asarray(ticks))
-        g = self.guess
-        _, _, ok = self._fk(q[0], q[1], q[2], g[0], g[1], g[2], 1e-9, 30, 12, self.p, self.J)
-        if ok:
-            g[:] = self.p
-            return self.p.copy()
+        tr = self.tracker
+        if tr.update(ticks):
+            return tr.p.copy()
         return np.full(3, np.nan)
 
 

@@ -13,11 +13,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..plant import Plant, PlantError
+from ..plant import LED_BLUE, LED_GREEN, Plant, PlantError
+from ..trajectory import minimum_jerk
 from ._realtime import SPIN, _Pacer, _realtime_context, _terminate_as_interrupt
 from ._run import (
-    LED_BLUE,
-    LED_GREEN,
     _as_stop,
     _check_homed,
     _controller_step,
@@ -56,34 +55,6 @@ def _approach_speed(plant) -> float:
 
 # --------------------------------------------------------------------------------------
 # replay
-def minimum_jerk(p0: np.ndarray, p1: np.ndarray, T: float, t: float,
-                 out: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
-    r"""Rest-to-rest minimum-jerk motion from ``p0`` to ``p1`` in ``T`` seconds, at ``t``.
-
-    .. math::
-        x(t) = p_0 + (p_1 - p_0)(10\sigma^3 - 15\sigma^4 + 6\sigma^5), \quad \sigma = t / T
-
-    (Flash and Hogan 1985, doi:10.1523/JNEUROSCI.05-07-01688.1985). Writes position,
-    velocity and acceleration into the three arrays of ``out``; holds the end points
-    outside [0, T].
-    """
-    x, xd, xdd = out
-    if t <= 0.0 or T <= 0.0 or t >= T:
-        x[:] = p0 if (t <= 0.0 and T > 0.0) else p1
-        xd[:] = 0.0
-        xdd[:] = 0.0
-        return
-    sig = t / T
-    a = sig**3 * (10.0 - 15.0 * sig + 6.0 * sig * sig)
-    b = 30.0 * sig**2 * (1.0 - sig) ** 2 / T
-    c = 60.0 * sig * (1.0 - sig) * (1.0 - 2.0 * sig) / (T * T)
-    d = p1 - p0
-    np.multiply(d, a, out=x)
-    x += p0
-    np.multiply(d, b, out=xd)
-    np.multiply(d, c, out=xdd)
-
-
 def run_replay(plant: Plant, controller, trajectory, *, approach: float | None = None,
                settle: float = 0.0, safety=None, on_cycle: Callable[[RunLog, int], None] | None = None,
                stop=None, realtime_priority: int | None = 10, spin: float = SPIN,
