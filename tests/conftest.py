@@ -21,3 +21,9 @@ def random_reachable(n: int, seed: int = 0, margin: float = 0.004) -> np.ndarray
 @pytest.fixture(scope="session")
 def points() -> np.ndarray:
     return random_reachable(1000, seed=12345)
+
+
+@pytest.fixture(autouse=True)
+def _no_installed_profiles(tmp_path_factory, monkeypatch):
+    """Tests never see the user's installed device profiles."""
+    monkeypatch.setenv("FALCONLFD_PROFILE_DIR", str(tmp_path_factory.getbasetemp() / "profiles"))

@@ -38,7 +38,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-from . import _fit, _tasks  # noqa: E402,F401  (fit, show, export, recover; tasks; own block for isort)
+from . import _fit, _identify, _tasks  # noqa: E402,F401  (fit, show, export, recover; identify; tasks)
 
 
 def main(argv: list[str] | None = None) -> int:

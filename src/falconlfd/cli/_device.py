@@ -355,13 +355,18 @@ def replay(
     yes: Annotated[bool, typer.Option("--yes", help="usb: do not ask before the Falcon moves.")] = False,
     seed: Annotated[int, typer.Option(help="Seed of the simulated devices.")] = 0,
     status: Annotated[bool | None, typer.Option(help="Live status line (default: on a terminal).")] = None,
+    profile: Annotated[pathlib.Path | None, typer.Option(
+        help="Device profile (from `falconlfd identify`) with this Falcon's model; default: the "
+             "installed profile of the device when there is one, else Table 1.")] = None,
 ) -> None:
     """Replay a trajectory: move smoothly to its start, then follow it with the chosen controller."""
     import numpy as np
 
     from ..control import make_controller
+    from ..dynamics import PAPER_PARAMETERS
     from ..loop import run_replay
     from ..plant import PlantError
+    from ..profile import device_serial, find_profile, load_profile
     from ..safety import SafePlant, SafetyLimits
     from ..sim import PayloadSchedule
     from ..storage import load_trajectory
@@ -380,7 +385,7 @@ def replay(
     if out.resolve() == trajectory.resolve():
         raise InputError("the run log would overwrite the trajectory; choose another --output")
     _check_output_dir(out)
-    ctrl = make_controller(controller.value)
+    chosen = load_profile(profile) if profile is not None else None
     # on the real Falcon a heartbeat thread also stops the motors if the loop itself hangs
     limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop,
                           heartbeat=kind == "usb")
@@ -389,6 +394,12 @@ def replay(
                       "clear; any grip button stops it. Start?", abort=True)
     plant, sim, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
                                     payload=schedule)
+    if chosen is None:
+        chosen = find_profile(device_serial(plant) or kind)
+    params = chosen.params if chosen is not None else PAPER_PARAMETERS
+    ctrl = make_controller(controller.value, params=params)
+    _say("model: " + (f"profile of {chosen.device or kind}" if chosen is not None
+                      else "Table 1 (no profile)"))
     safe = SafePlant(plant, limits)
     line = StatusLine(status)
 
