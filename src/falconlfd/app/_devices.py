@@ -1,0 +1,200 @@
+"""The app's devices: one plant opened per activity (a recording, a preview), closed after it.
+
+``sim`` and ``emulated`` have no person at the grip: a *scripted hand* makes the
+demonstration (a minimum-jerk reach with tremor, :class:`~falconlfd.demonstrator.MinimumJerkReach`)
+that begins :data:`HAND_LEAD` seconds after the recording starts. The simulator runs in
+virtual time; the app wraps it in :class:`RealtimeSim` so the 1 kHz loop paces it in
+wall-clock time and a person watching the page sees the motion as it happens. ``usb`` is
+the real Falcon (the helper moves the grip); ``mujoco`` is the independent plant when the
+installed package has it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["DEVICES", "DeviceOptions", "RealtimeSim", "ScriptedHand", "OpenedDevice", "open_device",
+           "HAND_LEAD"]
+
+#: Device kinds of ``falconlfd app --device``.
+DEVICES = ("sim", "emulated", "usb", "mujoco")
+#: Seconds between the start of a recording and the start of the scripted hand's reach.
+HAND_LEAD = 0.5
+
+
+class RealtimeSim:
+    """A virtual-time plant (the simulator) run in wall-clock time by the loop's pacer.
+
+    The loop paces a plant whose ``realtime`` is True; the simulator's physics is the same.
+    ``truth`` readings pass through, so the page can show the true payload.
+    """
+
+    realtime = True
+
+    def __init__(self, sim) -> None:
+        self.sim = sim
+        self.dt = float(sim.dt)
+        self.name = f"{sim.name} (real time)"
+
+    def reset(self):
+        return self.sim.reset()
+
+    def step(self, tau, leds: int = 0):
+        return self.sim.step(tau, leds)
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+class ScriptedHand:
+    """``hand(t) -> (3,)`` for a simulated grip: rests at the reach's start until
+    :meth:`begin` is called, then makes the reach ``lead`` seconds later (simulated time)."""
+
+    def __init__(self, start, end, duration: float, *, lead: float = HAND_LEAD, seed: int | None = 0) -> None:
+        from ..demonstrator import MinimumJerkReach
+
+        self.reach = MinimumJerkReach(start, end, duration, 0.0, seed=seed)
+        self.lead = float(lead)
+        self.t0 = math.inf
+        self.start = np.asarray(start, dtype=float)
+
+    def begin(self, t: float) -> None:
+        """The recording started at simulated time ``t``."""
+        if not math.isfinite(self.t0):
+            self.t0 = float(t) + self.lead
+
+    def _local(self, t: float) -> float:
+        return max(t - self.t0, -1.0) if math.isfinite(self.t0) else -1.0
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.reach.position(self._local(t))
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self.reach.velocity(self._local(t))
+
+
+@dataclass
+class DeviceOptions:
+    """How the app opens its device.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`DEVICES`.
+    serial : str or None
+        usb: the Falcon's serial when several are attached.
+    firmware : path or None
+        usb (and optionally emulated): the firmware image.
+    seed : int
+        Seed of the simulated devices.
+    reach : tuple
+        sim/emulated: the scripted hand's start and end points (m).
+    reach_duration : float
+        sim/emulated: seconds of the scripted reach.
+    payload_grams : float
+        sim/emulated: grams of the simulated toy in the holder during a replay.
+    """
+
+    kind: str = "sim"
+    serial: str | None = None
+    firmware: object = None
+    seed: int = 0
+    reach: tuple = ((0.005, -0.052, 0.108), (0.0, 0.05, 0.14))
+    reach_duration: float = 3.0
+    payload_grams: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in DEVICES:
+            raise InputError(f"device must be one of {', '.join(DEVICES)}, got {self.kind!r}")
+        if not (math.isfinite(self.reach_duration) and self.reach_duration > 0):
+            raise InputError(f"reach_duration must be a positive number of seconds, got {self.reach_duration!r}")
+        if not (math.isfinite(self.payload_grams) and self.payload_grams >= 0):
+            raise InputError(f"payload_grams must be >= 0 g, got {self.payload_grams!r}")
+
+    @property
+    def simulated(self) -> bool:
+        """Whether no person holds the grip (a scripted hand records)."""
+        return self.kind in ("sim", "emulated", "mujoco")
+
+
+@dataclass
+class OpenedDevice:
+    """A plant opened for one activity, with its simulator (if any) and scripted hand."""
+
+    plant: object
+    sim: object | None = None
+    hand: ScriptedHand | None = None
+
+    def sim_time(self) -> float:
+        return float(self.sim.t) if self.sim is not None else math.nan
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+def _payload(grams: float):
+    from ..units import grams_to_mass_units
+
+    return _Constant(grams_to_mass_units(grams)) if grams > 0 else None
+
+
+class _Constant:
+    """A payload that stays on (mass units)."""
+
+    def __init__(self, m: float) -> None:
+        self.m = float(m)
+
+    def __call__(self, t: float) -> float:
+        return self.m
+
+
+def open_device(opts: DeviceOptions, *, purpose: str, notify: Callable[[str], None] | None = None,
+                start=None) -> OpenedDevice:
+    """Open the device for a ``purpose`` ("record" or "replay").
+
+    For a recording on a simulated device the grip is held by a :class:`ScriptedHand`
+    (call ``hand.begin(sim_time)`` when the recording starts); for a replay it starts at
+    ``start`` (sim) or the middle of the workspace and the controller holds it.
+    """
+    from ..sim import FalconSimulator
+
+    say = notify or (lambda message: None)
+    if purpose not in ("record", "replay"):
+        raise InputError(f"purpose must be 'record' or 'replay', got {purpose!r}")
+    if opts.kind == "usb":
+        from ..device import load_firmware, open_falcon
+
+        image = load_firmware(opts.firmware) if opts.firmware is not None else None
+        return OpenedDevice(open_falcon(opts.serial, firmware=image, notify=say))
+    if opts.kind == "mujoco":
+        try:
+            from ..mujoco import MujocoPlant  # type: ignore[import-not-found]
+        except ImportError:
+            raise InputError("--device mujoco needs the MuJoCo plant (falconlfd.mujoco), which this "
+                             "installation does not have; use sim or emulated") from None
+        plant = MujocoPlant()
+        hand = None
+        return OpenedDevice(RealtimeSim(plant) if not getattr(plant, "realtime", False) else plant, plant, hand)
+    hand = None
+    if purpose == "record":
+        hand = ScriptedHand(opts.reach[0], opts.reach[1], opts.reach_duration, seed=opts.seed)
+    payload = _payload(opts.payload_grams) if purpose == "replay" else None
+    sim = FalconSimulator(payload=payload, seed=opts.seed,
+                          start=hand.start if hand is not None else start)
+    if opts.kind == "sim":
+        if hand is not None:
+            sim.set_hand(hand)
+        return OpenedDevice(RealtimeSim(sim), sim, hand)
+    from ..device import emulated_falcon, load_firmware
+
+    image = load_firmware(opts.firmware) if opts.firmware is not None else None
+    p0 = hand.start if hand is not None else start
+    dev = emulated_falcon(sim=sim, realtime=True, hand=hand, homed=True, firmware=image,
+                          link_options={"p0": p0} if p0 is not None else None, notify=say)
+    return OpenedDevice(dev, sim, hand)
