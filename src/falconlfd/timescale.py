@@ -138,6 +138,14 @@ class TimeScale:
         self.rate = self._check_rate(rate)
         self._retarget()
 
+    def start_from_rest(self) -> None:
+        """Stand still now (rate 0) and ramp to the target from there: a motion that must begin
+        at rest (a play session starts every task and segment this way)."""
+        self.sigma = 0.0
+        self.sigma_dot = 0.0
+        self._from, self._to = 0.0, self.target
+        self._u = 1.0 if self.target == 0.0 else 0.0
+
     # ---------------------------------------------------------------- the clock
     def advance(self, dt: float) -> float:
         """Advance by ``dt`` seconds of loop time; return the new ``tau``."""

@@ -38,7 +38,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-from . import _fit, _identify, _tasks  # noqa: E402,F401  (fit, show, export, recover; identify; tasks)
+from . import _fit, _identify, _play, _tasks  # noqa: E402,F401  (fit, show, export, recover; identify; play; tasks)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -129,9 +129,26 @@ def _check_plot(plot: pathlib.Path | None, file: pathlib.Path, force: bool) -> N
         raise InputError("--plot needs matplotlib: pip install 'falconlfd[plot]'") from None
 
 
+def _is_session_log(path: pathlib.Path) -> bool:
+    """Whether ``path`` is a play session's log (or a directory holding session.h5)."""
+    if path.is_dir():
+        return (path / "session.h5").is_file()
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(8) != b"\x89HDF\r\n\x1a\n":
+                return False
+        import h5py
+
+        with h5py.File(path, "r", swmr=True, libver="latest") as f:
+            return f.attrs.get("format") == "falconlfd.session"
+    except OSError:
+        return False
+
+
 @app.command()
 def show(
-    file: Annotated[pathlib.Path, typer.Argument(help="Trajectory, demonstration or run log file (HDF5).")],
+    file: Annotated[pathlib.Path, typer.Argument(
+        help="Trajectory, demonstration, run log or play session log (HDF5).")],
     plot: Annotated[pathlib.Path | None, typer.Option(
         help="Draw the file into this image (.png, .pdf or .svg): position, velocity, acceleration and "
              "the 3-D path; for a run log tracking, payload estimate, torques and safety events.")] = None,
@@ -149,6 +166,11 @@ def show(
     con = Console()
     if file.is_file() and is_run_log(file):
         _show_run_log(con, file, plot)
+        return
+    if _is_session_log(file):
+        from ._play import show_session
+
+        show_session(file)
         return
     kind = file_kind(file)
     traj = load_trajectory(file) if kind == "trajectory" else None

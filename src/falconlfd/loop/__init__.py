@@ -37,7 +37,8 @@ column          meaning                                     shape    unit
 Modules: ``runlog`` (:class:`RunLog`, its columns and HDF5 file), ``modes``
 (:func:`run_replay` with :func:`minimum_jerk` for its approach, :func:`run_record` with
 :class:`Recording`), ``_run`` (what both modes share: setup checks, writing a row, the
-exit path), ``_realtime`` (the pacer, the real-time process state, signal handling).
+exit path), ``program`` (:func:`run_program`, the open-ended loop of a play session),
+``_realtime`` (the pacer, the real-time process state, signal handling).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from ..plant import LED_BLUE, LED_GREEN, LED_RED
 from ._realtime import MAX_BEHIND, SPIN
 from ._run import NotHomedError
 from .modes import Recording, minimum_jerk, run_record, run_replay
+from .program import Program, run_program
 from .runlog import (
     PHASE_APPROACH,
     PHASE_RECORDING,
@@ -62,6 +64,8 @@ __all__ = [
     "run_replay",
     "run_record",
     "minimum_jerk",
+    "run_program",
+    "Program",
     "PHASE_APPROACH",
     "PHASE_TRAJECTORY",
     "PHASE_SETTLE",

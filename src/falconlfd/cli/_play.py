@@ -1,0 +1,229 @@
+"""``falconlfd play LIB [TASK ...]``: a play session, a thin front end of
+:class:`falconlfd.play.PlaySession` (the helper's app drives the same object).
+
+Exit codes: 0 the session ended (``--until`` reached, or Ctrl-C / ``q`` from the
+keyboard, which stop any motion first), 2 a usage or input error (before anything
+moves), 3 a safety stop or a device failure (the session log keeps what happened).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import re
+import sys
+from typing import Annotated
+
+import typer
+
+from ..errors import InputError
+from . import app
+from ._common import bounded, caps, check_output_dir, handle_signals
+
+_STOPPED = 3
+
+
+def parse_until(text: str | None) -> tuple[int | None, float | None]:
+    """``"5"`` -> 5 tasks; ``"30s"``, ``"2m"``, ``"1.5min"`` -> a session time in seconds."""
+    if text is None:
+        return None, None
+    t = text.strip().lower()
+    m = re.fullmatch(r"(\d+(?:\.\d*)?)\s*(s|sec|m|min|h)", t)
+    if m:
+        v = float(m.group(1)) * {"s": 1, "sec": 1, "m": 60, "min": 60, "h": 3600}[m.group(2)]
+        if not 0 < v <= 24 * 3600:
+            raise InputError(f"--until {text!r}: a time between 0 and 24 h is needed")
+        return None, v
+    if t.isdigit() and int(t) >= 1:
+        return int(t), None
+    raise InputError(f"--until {text!r}: expected a number of tasks (e.g. 5) or a time (e.g. 30s, 10min)")
+
+
+def _status(msg: dict) -> str:
+    parts = [f"t {msg.get('t', 0):7.1f} s", f"{msg.get('status', '?'):8s}"]
+    if msg.get("item"):
+        prog = msg.get("progress")
+        parts.append(f"{msg['item']}" + ("" if prog is None else f" {100 * prog:3.0f}%"))
+    elif msg.get("highlighted"):
+        parts.append(f"[{msg['highlighted']}]")
+    else:
+        parts.append(f"next: {msg.get('next_item')}")
+    g = msg.get("gamma_hat")
+    if g is not None and g == g:
+        parts.append(f"gamma_hat {g:.3f}")
+    parts.append(f"done {msg.get('completed', 0)}, stopped {msg.get('stopped', 0)}")
+    return "  ".join(parts)
+
+
+@app.command()
+def play(
+    lib: Annotated[pathlib.Path, typer.Argument(help="Task library folder.", metavar="LIB")],
+    tasks: Annotated[list[str] | None, typer.Argument(help="Tasks to play, in order (default all).")] = None,
+    device: Annotated[str, typer.Option(help="sim, emulated, usb or mujoco.")] = "sim",
+    input_: Annotated[list[str] | None, typer.Option(
+        "--input", help="keyboard, evdev:PATH_OR_NAME, joystick[:N], lsl:STREAM_NAME (or lsl:type=Markers), "
+                        "script:EVENTS.csv; repeat for several.")] = None,
+    mode: Annotated[str, typer.Option(help="momentary, latched, timed, scan or step-scan.")] = "momentary",
+    log: Annotated[pathlib.Path | None, typer.Option("--log", help="Directory for session.h5 (and "
+                                                     "summary.json with --json).")] = None,
+    until: Annotated[str | None, typer.Option(
+        help="End after N tasks completed, or after a time (30s, 5min).")]
+    = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Write the summary as summary.json in --log.")]
+    = False,
+    acceptance: Annotated[float, typer.Option(help=f"A press counts once held this long (s) "
+                                              f"{caps(0, 5, 's')}.",
+                                              callback=bounded(0, 5, "s"))] = 0.0,
+    lockout: Annotated[float, typer.Option(help=f"Presses this soon after a release are ignored (s) "
+                                           f"{caps(0, 10, 's')}.", callback=bounded(0, 10, "s"))] = 0.0,
+    debounce: Annotated[float, typer.Option(help=f"Edges this soon after an edge are bounce (s) "
+                                            f"{caps(0, 0.5, 's')}.", callback=bounded(0, 0.5, "s"))] = 0.02,
+    refractory: Annotated[float, typer.Option(help=f"BCI (LSL) events this soon after one are ignored (s) "
+                                              f"{caps(0, 30, 's')}.", callback=bounded(0, 30, "s"))] = 1.5,
+    stop_switch: Annotated[list[int] | None, typer.Option(help="Switch number that acts as the separate stop "
+                                                          "(repeat for several).")] = None,
+    stop_time: Annotated[float, typer.Option(help=f"Every stop and resume ramps within this time (s) "
+                                             f"{caps(0.05, 2, 's')}.", callback=bounded(0.05, 2, "s"))] = 0.3,
+    scan_interval: Annotated[float, typer.Option(help=f"scan: seconds per item {caps(0.2, 30, 's')}.",
+                                                 callback=bounded(0.2, 30, "s"))] = 1.0,
+    scan_rounds: Annotated[int, typer.Option(help="scan: rounds before the scan stops.", min=1, max=20)] = 3,
+    step_switch: Annotated[int, typer.Option(help="step-scan: the switch that steps.", min=1, max=16)] = 1,
+    select_switch: Annotated[int, typer.Option(help="step-scan: the switch that selects.", min=1, max=16)]
+    = 2,
+    key: Annotated[list[str] | None, typer.Option(
+        "--map", help="evdev/joystick: KEY=SWITCH or KEY=stop, e.g. KEY_F1=3, BTN_TRIGGER=1, KEY_ESC=stop.")]
+    = None,
+    marker: Annotated[list[str] | None, typer.Option(
+        help="lsl: MARKER=ACTION (press[:N], release[:N], stop, task:NAME), e.g. 769=press, 770=release.")]
+    = None,
+    lsl_timeout: Annotated[float, typer.Option(help="lsl: seconds to look for the stream.",
+                                               callback=bounded(0.1, 120, "s"))] = 10.0,
+    realtime: Annotated[bool, typer.Option(help="sim/mujoco/emulated: run in real time (else virtual time, "
+                                           "for scripted input).")] = True,
+    segments: Annotated[bool, typer.Option(help="Play the tasks' segments one by one.")] = True,
+    sound: Annotated[bool, typer.Option(help="scan: a sound cue per highlighted task (needs an audio "
+                                        "player; silent without).")] = True,
+    controller: Annotated[str, typer.Option(help="adaptive, computed_torque or pd.")] = "adaptive",
+    seed: Annotated[int, typer.Option(help="Seed of the simulated devices.")] = 0,
+    yes: Annotated[bool, typer.Option("--yes", help="usb: do not ask before the Falcon moves.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing session log in --log.")] = False,
+    status: Annotated[bool | None, typer.Option(help="Live status line (default: on a terminal).")] = None,
+) -> None:
+    """Run a play session: a child's switch, keyboard or BCI triggers the library's tasks."""
+    from ..play import DEVICES, MODES, FilterSettings, PlaySession
+
+    if device not in DEVICES:
+        raise InputError(f"--device {device!r}: choose one of {', '.join(DEVICES)}")
+    if mode not in MODES:
+        raise InputError(f"--mode {mode!r}: choose one of {', '.join(MODES)}")
+    if as_json and log is None:
+        raise InputError("--json writes summary.json into the --log directory: give --log DIR")
+    until_tasks, until_time = parse_until(until)
+    files = ["session.h5"] + (["summary.json"] if as_json else [])
+    check_output_dir("--log", log, force=force, files=files)
+    from ..play.inputs import parse_keymap, parse_markers
+
+    keymap = parse_keymap(key)
+    markers = parse_markers(marker)
+    specs = list(input_ or [])
+    if not specs:
+        specs = ["keyboard"] if sys.stdin.isatty() else []
+    if not specs:
+        raise InputError("no input: give --input (keyboard, evdev:..., joystick, lsl:..., script:FILE)")
+    cue = None
+    if sound and mode in ("scan", "step-scan"):
+        from ..play.sound import make_cue
+
+        cue = make_cue()
+    if device == "usb" and not yes:
+        typer.confirm("The Falcon will move when the child's switch says so. Keep the area clear; the "
+                      "stop switch, Esc or s stops it. Start?", abort=True)
+    session = PlaySession(
+        lib, tasks or None, device=device, realtime=realtime, mode=mode, inputs=specs,
+        filters=FilterSettings(acceptance=acceptance, lockout=lockout, debounce=debounce),
+        bci_filters=FilterSettings(refractory=refractory), stop_switches=set(stop_switch or []),
+        stop_time=stop_time, until_tasks=until_tasks, until_time=until_time, log_dir=log, write_json=as_json,
+        force=force, controller=controller, seed=seed, scan_interval=scan_interval, scan_rounds=scan_rounds,
+        step_switch=step_switch, select_switch=select_switch, segments=segments, cue=cue, keymap=keymap,
+        markers=markers, lsl_timeout=lsl_timeout, notify=lambda m: typer.echo(m, err=True))
+    show = sys.stderr.isatty() if status is None else status
+    items = ", ".join(it.name for it in session.items)
+    typer.echo(f"play: {items} on {device} ({mode}); inputs: {', '.join(specs)}", err=True)
+    sub = session.subscribe(64)
+    interrupted = False
+    with handle_signals():
+        session.start()
+        try:
+            for msg in sub:
+                if msg["type"] == "state" and show:
+                    sys.stderr.write("\r" + _status(msg) + "   ")
+                    sys.stderr.flush()
+                elif msg["type"] in ("task_start", "task_end", "safety") and show:
+                    sys.stderr.write("\n")
+                    what = (f"start {msg['item']} ({msg['cause']})" if msg["type"] == "task_start" else
+                            f"end {msg['item']}: {msg['cause']}" if msg["type"] == "task_end" else
+                            f"SAFETY {msg['kind']}: {msg['message']}")
+                    sys.stderr.write(f"  {what}\n")
+        except KeyboardInterrupt:
+            interrupted = True
+            session.close()
+    if show:
+        sys.stderr.write("\n")
+    summary = session.wait(60)
+    _print_summary(summary)
+    if as_json:
+        typer.echo(f"summary: {log / 'summary.json'}")
+    if summary.get("error"):
+        typer.echo(f"stopped: {summary['error']}", err=True)
+        raise typer.Exit(_STOPPED)
+    if interrupted:
+        typer.echo("interrupted: motion stopped, session ended", err=True)
+
+
+def _print_summary(s: dict) -> None:
+    typer.echo(f"session: {s['duration']:.1f} s, ended by {s['end_cause']}")
+    typer.echo(f"tasks: {s['tasks_started']} started, {s['tasks_completed']} completed, "
+               f"{s['tasks_stopped']} stopped"
+               + (f" ({_counts(s['stop_causes'])})" if s['stop_causes'] else ""))
+    typer.echo(f"input events: {s['events_accepted']} accepted, {s['events_filtered']} filtered"
+               + (f" ({_counts(s['filter_reasons'])})" if s['filter_reasons'] else ""))
+    for e in s.get("safety_events") or []:
+        typer.echo(f"safety: {e['kind']}: {e['message']}")
+    if s.get("gamma_hat_end") is not None:
+        typer.echo(f"payload estimate at the end: gamma_hat {s['gamma_hat_end']:.3f}")
+    if s.get("log"):
+        typer.echo(f"session log: {s['log']}")
+
+
+def _counts(d: dict) -> str:
+    return ", ".join(f"{k}: {v}" for k, v in sorted(d.items(), key=lambda kv: -kv[1]))
+
+
+def show_session(path: pathlib.Path, as_json: bool = False) -> None:
+    """What ``falconlfd show`` prints for a session log (or a directory holding one)."""
+    from ..play.sessionlog import summarize
+
+    p = path / "session.h5" if path.is_dir() else path
+    s = summarize(p)
+    if as_json:
+        typer.echo(json.dumps(s, indent=1, default=str))
+        return
+    meta = s["meta"]
+    typer.echo(f"session log {p}{'' if s['complete'] else ' (incomplete: the session did not end cleanly)'}")
+    inputs = ", ".join(meta.get("inputs", []))
+    typer.echo(f"  {meta.get('device')} in {meta.get('mode')} mode, inputs {inputs}, "
+               f"started {meta.get('started')}")
+    if s.get("duration") is not None:
+        typer.echo(f"  duration {s['duration']:.1f} s, ended by {s.get('end_cause')}")
+    typer.echo(f"  tasks: {s['tasks_started']} started, {s['tasks_completed']} completed, "
+               f"{s['tasks_stopped']} not completed" + (f" ({_counts(s['stop_causes'])})" if s['stop_causes']
+                                                         else ""))
+    typer.echo(f"  input events: {s['events']} ({s['events_accepted']} accepted, {s['events_filtered']} "
+               "filtered" + (f": {_counts(s['filter_reasons'])}" if s['filter_reasons'] else "") + ")")
+    for t in s["tasks"]:
+        typer.echo(f"  #{t['number']} {t['item']}: {t['t_start']:.2f}-{t['t_end']:.2f} s, {t['cause']} "
+                   f"(started by {t['start_cause']}; gamma_hat {t['gamma_start']:.3f} -> "
+                   f"{t['gamma_end']:.3f}, "
+                   f"{t['rows']} rows)")
+    for e in s["safety_events"]:
+        typer.echo(f"  safety at {e['t']:.2f} s: {e['kind']}: {e['message']}")
