@@ -47,7 +47,7 @@ import numpy as np
 from .errors import InputError
 from .geometry import GEOMETRY, HOME
 from .kinematics import _OFFSET_RAD, _RAD_PER_TICK, in_workspace, leg_angles
-from .plant import PlantError, Reading
+from .plant import PlantBase, PlantError, Reading
 from .units import FIRMWARE_LIMIT, GRAMS_PER_MASS_UNIT, NEWTON_METRES_PER_COUNT
 
 __all__ = ["MujocoConfig", "MujocoFalcon", "mujoco_available", "model_xml"]
@@ -311,7 +311,7 @@ def model_xml(config: MujocoConfig | None = None, *, home=HOME) -> str:
 
 
 # --------------------------------------------------------------------------------------
-class MujocoFalcon:
+class MujocoFalcon(PlantBase):
     """The closed-chain MuJoCo Falcon as a :class:`~falconlfd.plant.Plant` in virtual time.
 
     Parameters
@@ -373,8 +373,11 @@ class MujocoFalcon:
         return kg / _KG_PER_MASS_UNIT
 
     # ------------------------------------------------------------------ protocol
-    def reset(self, p0=None) -> Reading:
-        """Place the effector at ``p0`` (default :attr:`start`) at rest and return a reading."""
+    def reset(self, p0=None, *, seed: int | None = None) -> Reading:
+        """Place the effector at ``p0`` (default :attr:`start`) at rest and return a reading;
+        ``seed`` reseeds the sensor noise (same seed, same run)."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
         mj = self._mj
         p = np.array(self.start if p0 is None else p0, dtype=float)
         if p.shape != (3,) or not in_workspace(p, margin=0.0):
@@ -410,6 +413,11 @@ class MujocoFalcon:
         if not np.all(np.isfinite(self.data.qpos)):
             raise PlantError(f"MuJoCo Falcon diverged at t = {self.t:.3f} s")
         return self._reading()
+
+    def write_zero(self, leds: int = 0) -> None:
+        """Hold zero torque from now on (no time passes)."""
+        self._tau[:] = 0.0
+        self.data.ctrl[:] = 0.0
 
     def close(self) -> None:
         """Zero torque; idempotent."""

@@ -6,7 +6,13 @@ counts, held for one control period ``dt``) and returns the reading at the end o
 period. For the USB Falcon one step is one command packet out and one encoder packet in;
 for the simulator it integrates the physics over ``dt`` (in virtual time). The same record
 and replay code therefore runs on all three, and safety wrappers
-(:mod:`falconlfd.safety`) compose around any plant.
+(:mod:`falconlfd.safety`) compose around any plant; a wrapper's :attr:`~PlantBase.unwrapped`
+is the plant inside (as in Gymnasium).
+
+Every plant also writes zero torque on demand (:meth:`Plant.write_zero`, the loop's exit
+paths), is a context manager (``with plant:`` closes it, whatever happens inside), and
+restarts reproducibly for a seed when it runs in virtual time (``reset(seed=...)``).
+:class:`PlantBase` gives an implementation the context manager and ``unwrapped``.
 
 Torques cross this interface in the model's count unit (Table 1) as floats; the conversion
 to the firmware's signed, clamped integers happens in one place,
@@ -24,7 +30,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Reading", "Plant", "check_plant", "PlantError", "LED_GREEN", "LED_BLUE", "LED_RED", "LED_MASK"]
+__all__ = ["Reading", "Plant", "PlantBase", "check_plant", "PlantError", "LED_GREEN", "LED_BLUE", "LED_RED",
+           "LED_MASK"]
 
 from .errors import FalconError
 
@@ -96,34 +103,93 @@ class Plant(Protocol):
     realtime: bool
     name: str
 
-    def reset(self) -> Reading:
-        """Start (or restart) the plant with zero torque and return the first reading."""
+    def reset(self, *, seed: int | None = None) -> Reading:
+        """Start (or restart) the plant with zero torque and return the first reading.
+
+        ``seed`` reseeds the plant's randomness (sensor noise): a virtual-time plant reset
+        twice with the same seed gives the same readings for the same torques. A device
+        accepts and ignores it (its physics cannot restart).
+        """
         ...
 
     def step(self, tau: np.ndarray, leds: int = 0) -> Reading:
         """Apply ``tau`` (3 model counts) for one period; return the reading after it."""
         ...
 
+    def write_zero(self, leds: int = 0) -> None:
+        """Command zero torque now, without waiting for a period; allowed at any time, a
+        no-op on a closed plant. The loop's exit paths use it."""
+        ...
+
     def close(self) -> None:
         """Leave the plant with zero torque and release it. Idempotent."""
         ...
 
+    def __enter__(self) -> Plant:
+        ...
 
-def check_plant(plant: Plant, steps: int = 20) -> None:
+    def __exit__(self, *exc_info: object) -> None:
+        ...
+
+    @property
+    def unwrapped(self) -> Plant:
+        """The plant inside any wrappers (the plant itself when it is no wrapper)."""
+        ...
+
+
+class PlantBase:
+    """What every plant shares: context-manager use and :attr:`unwrapped`.
+
+    ``with plant:`` returns the plant and closes it on the way out, also after an
+    exception (which it never swallows).
+    """
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    @property
+    def unwrapped(self):
+        """This plant (a wrapper returns the plant it wraps, all the way down)."""
+        return self
+
+
+def check_plant(plant: Plant, steps: int = 20, *, seed: int = 0, deterministic: bool | None = None) -> None:
     """Conformance check of a plant implementation; raises ``AssertionError`` on a breach.
 
-    Checks the attributes, that :meth:`~Plant.reset` and :meth:`~Plant.step` return
-    well-formed readings with increasing times about ``dt`` apart (in virtual time exactly
-    ``dt``), that zero torque is accepted, and that :meth:`~Plant.close` is idempotent.
+    Checks, in the manner of Gymnasium's ``check_env``:
+
+    * the attributes, and that the plant implements the whole protocol;
+    * that :meth:`~Plant.reset` and :meth:`~Plant.step` return well-formed readings with
+      increasing times about ``dt`` apart (in virtual time exactly ``dt``), that zero
+      torque is accepted, and that a reset's reading reports zero torque when the plant
+      exposes its torque in ``truth``;
+    * :meth:`~Plant.write_zero`: callable after a reset and after a torque, returning
+      None, with the plant still stepping afterwards;
+    * determinism for a seed (when ``deterministic``; default: the innermost plant's
+      optional ``reproducible`` attribute, else whether it runs in virtual time): two resets
+      with the same ``seed`` followed by the same torques give the same readings;
+    * :meth:`~Plant.close`: ``with plant:`` returns the plant and closes it, ``close`` is
+      idempotent, and a closed plant refuses a step with :class:`PlantError`.
+
+    A device in virtual time (the emulated Falcon) keeps its physics across resets, so it
+    declares ``reproducible = False``. The check closes the plant.
     """
     if not isinstance(plant, Plant):
-        raise AssertionError(f"{type(plant).__name__} does not implement the Plant protocol")
+        missing = [m for m in ("dt", "realtime", "name", "reset", "step", "write_zero", "close",
+                               "__enter__", "__exit__", "unwrapped") if not hasattr(plant, m)]
+        raise AssertionError(f"{type(plant).__name__} does not implement the Plant protocol"
+                             + (f" (missing {', '.join(missing)})" if missing else ""))
     if not (isinstance(plant.dt, float) and 0.0 < plant.dt <= 0.1):
         raise AssertionError(f"plant.dt must be a float in (0, 0.1] s, got {plant.dt!r}")
     if not isinstance(plant.realtime, bool):
         raise AssertionError("plant.realtime must be a bool")
     if not isinstance(plant.name, str) or not plant.name:
         raise AssertionError("plant.name must be a non-empty string")
+    if deterministic is None:
+        deterministic = bool(getattr(plant.unwrapped, "reproducible", not plant.realtime))
 
     def _check_reading(r: Any, what: str) -> None:
         if not isinstance(r, Reading):
@@ -137,20 +203,53 @@ def check_plant(plant: Plant, steps: int = 20) -> None:
         if not isinstance(r.homed, bool):
             raise AssertionError(f"{what}: Reading.homed must be a bool")
 
-    try:
-        r = plant.reset()
-        _check_reading(r, "reset()")
+    def _run(n: int, what: str, torque: np.ndarray) -> list[Reading]:
+        r = plant.reset(seed=seed)
+        _check_reading(r, f"{what} reset()")
+        if r.truth is not None and "tau" in r.truth and np.any(np.asarray(r.truth["tau"]) != 0.0):
+            raise AssertionError(f"{what} reset(): the first reading reports torque {r.truth['tau']}, "
+                                 "not zero")
+        out = [r]
         last = r.t
-        for n in range(steps):
-            r = plant.step(np.zeros(3))
-            _check_reading(r, f"step() #{n}")
+        for k in range(n):
+            r = plant.step(torque if k % 2 else np.zeros(3))
+            _check_reading(r, f"{what} step() #{k}")
             if not r.t > last:
-                raise AssertionError(f"step() #{n}: time did not increase ({last} -> {r.t})")
+                raise AssertionError(f"{what} step() #{k}: time did not increase ({last} -> {r.t})")
             if not plant.realtime and abs((r.t - last) - plant.dt) > 1e-9:
-                raise AssertionError(f"step() #{n}: virtual time advanced {r.t - last} s, not dt")
+                raise AssertionError(f"{what} step() #{k}: virtual time advanced {r.t - last} s, not dt")
             last = r.t
+            out.append(r)
+        return out
+
+    small = np.array([5.0, -5.0, 5.0])  # counts: far below anything that moves the grip far
+    try:
+        first = _run(steps, "", small)
+        if plant.write_zero() is not None:
+            raise AssertionError("write_zero() must return None")
+        r = plant.step(np.zeros(3))
+        _check_reading(r, "step() after write_zero()")
+        plant.reset()
+        if plant.write_zero() is not None:  # right after a reset too
+            raise AssertionError("write_zero() must return None")
+        if deterministic:
+            again = _run(steps, "second", small)
+            for k, (a, b) in enumerate(zip(first, again, strict=True)):
+                if a != b:
+                    raise AssertionError(f"not deterministic for seed {seed}: reading #{k} differs after a "
+                                         f"second reset(seed={seed}) ({a} != {b})")
         r = plant.reset()
-        _check_reading(r, "second reset()")
+        _check_reading(r, "reset() without a seed")
     finally:
-        plant.close()
-    plant.close()
+        with plant as inside:
+            if inside is not plant:
+                raise AssertionError("`with plant as p` must give the plant itself")
+    plant.close()  # idempotent
+    try:
+        plant.step(np.zeros(3))
+    except PlantError:
+        pass
+    else:
+        raise AssertionError("a closed plant accepted a step (it must raise PlantError)")
+    if plant.unwrapped is None:
+        raise AssertionError("plant.unwrapped must be a plant")

@@ -44,13 +44,14 @@ import contextlib
 import math
 import threading
 import time
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .errors import InputError
 from .kinematics import WORKSPACE_BOX
-from .plant import LED_RED, Plant, PlantError, Reading
+from .plant import LED_RED, Plant, PlantBase, PlantError, Reading
 from .tracker import EncoderTracker
 from .units import FIRMWARE_LIMIT
 
@@ -60,8 +61,24 @@ __all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS"]
 TRIGGERS = ("torque", "watchdog", "workspace", "speed", "estop", "homing", "controller", "plant",
             "interrupt")
 
-#: Attribute of the wrapped plant that carries a latched stop across wrappers.
-_PLANT_LATCH = "_falconlfd_safety_latch"
+#: The stops the safety layer latched, per wrapped plant (weakly held): a stop survives a new
+#: wrapper of the same plant, and nothing is stored on the wrapped plant itself.
+_LATCHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _latch_of(plant) -> SafetyStop | None:
+    try:
+        return _LATCHES.get(plant)
+    except TypeError:  # a plant that cannot be weakly referenced or hashed: this wrapper only
+        return None
+
+
+def _set_latch(plant, stop: SafetyStop | None) -> None:
+    with contextlib.suppress(TypeError):
+        if stop is None:
+            _LATCHES.pop(plant, None)
+        else:
+            _LATCHES[plant] = stop
 
 
 class SafetyStop(PlantError):
@@ -137,7 +154,7 @@ class SafetyLimits:
         return replace(self, **changes)
 
 
-class SafePlant:
+class SafePlant(PlantBase):
     """A plant wrapped in the safety layer; implements :class:`~falconlfd.plant.Plant`.
 
     Parameters
@@ -151,8 +168,12 @@ class SafePlant:
 
     Attributes
     ----------
+    plant : Plant
+        The wrapped plant (:attr:`unwrapped` is the one inside every wrapper).
     latched : SafetyStop or None
-        The stop in force, if any (also one latched by an earlier wrapper of ``plant``).
+        The stop in force, if any (also one latched by an earlier wrapper of ``plant``: the
+        safety layer keeps a weak record of its stops per plant, and only :meth:`rearm`
+        clears it; the wrapped plant carries no trace of it).
     position : ndarray, shape (3,)
         Grip position at the last reading (m), NaN before the first.
     speed : float
@@ -167,7 +188,7 @@ class SafePlant:
         self.dt = float(plant.dt)
         self.realtime = bool(plant.realtime)
         self.name = f"{plant.name} (safety layer)"
-        self.latched: SafetyStop | None = getattr(plant, _PLANT_LATCH, None)
+        self.latched: SafetyStop | None = _latch_of(plant)
         self._clock = clock
         self._last: float | None = None
         self._zero = np.zeros(3)
@@ -186,13 +207,20 @@ class SafePlant:
         self._hb_stop = threading.Event()
 
     # ---- the protocol --------------------------------------------------------------------
-    def reset(self) -> Reading:
-        """Reset the wrapped plant; refuses while a stop is latched (call :meth:`rearm`)."""
+    @property
+    def unwrapped(self) -> Plant:
+        """The plant inside every wrapper (as Gymnasium's ``Wrapper.unwrapped``)."""
+        inner = self.plant
+        return getattr(inner, "unwrapped", inner)
+
+    def reset(self, *, seed: int | None = None) -> Reading:
+        """Reset the wrapped plant (with ``seed`` when given); refuses while a stop is
+        latched (call :meth:`rearm`)."""
         if self.latched is not None:
             raise SafetyStop(self.latched.trigger, "a safety stop is latched; call rearm() after "
                              "checking the device and the workspace")
         with self._lock:
-            r = self.plant.reset()
+            r = self.plant.reset() if seed is None else self.plant.reset(seed=seed)
         self.position[:] = np.nan
         self._v_f[:] = 0.0
         self.speed = 0.0
@@ -282,19 +310,18 @@ class SafePlant:
         raise stop from cause
 
     def rearm(self) -> None:
-        """Clear a latched stop (the explicit reset a stop needs), also on the wrapped plant."""
+        """Clear a latched stop (the explicit reset a stop needs), also the safety layer's
+        record of it for the wrapped plant."""
         with self._lock:
             self.latched = None
             self._last = None
-            with contextlib.suppress(AttributeError, TypeError):
-                setattr(self.plant, _PLANT_LATCH, None)
+            _set_latch(self.plant, None)
 
     def _latch(self, stop: SafetyStop) -> None:
         self._running = False
         if self.latched is None:
             self.latched = stop
-            with contextlib.suppress(AttributeError, TypeError):  # a plant that takes no attribute
-                setattr(self.plant, _PLANT_LATCH, stop)
+            _set_latch(self.plant, stop)
 
     def _write_zero_quietly(self, failure: BaseException | None = None) -> None:
         try:

@@ -51,7 +51,7 @@ from .dynamics import PAPER_PARAMETERS, DynamicParameters, params_vector
 from .errors import InputError
 from .geometry import HOME
 from .kinematics import _OFFSET_RAD, _RAD_PER_TICK, in_workspace
-from .plant import PlantError, Reading
+from .plant import PlantBase, PlantError, Reading
 from .units import FIRMWARE_LIMIT, GRAMS_PER_MASS_UNIT
 
 __all__ = ["FalconSimulator", "PayloadSchedule", "SimConfig"]
@@ -349,7 +349,7 @@ def _hold_torque(tau_in, out, integer, lim):
 
 
 # --------------------------------------------------------------------------------------
-class FalconSimulator:
+class FalconSimulator(PlantBase):
     """The simulated Falcon: a :class:`~falconlfd.plant.Plant` in virtual time.
 
     Parameters
@@ -409,11 +409,17 @@ class FalconSimulator:
         """Current simulated time (s)."""
         return self._k * self.dt
 
-    def reset(self, p0=None, v0=None) -> Reading:
-        """Place the effector at ``p0`` (default :attr:`start`) at rest and return a reading."""
+    def reset(self, p0=None, v0=None, *, seed: int | None = None) -> Reading:
+        """Place the effector at ``p0`` (default :attr:`start`) at rest and return a reading.
+
+        ``seed`` reseeds the sensor noise (the parameter mismatch was drawn at
+        construction), so two resets with the same seed give the same run.
+        """
         p0 = np.array(self.start if p0 is None else p0, dtype=float)
         if p0.shape != (3,) or not in_workspace(p0, margin=0.0):
             raise InputError(f"simulator start point {p0} is not a reachable point of shape (3,)")
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
         self.x = p0.copy()
         self.v = np.zeros(3) if v0 is None else np.array(v0, dtype=float)
         self._k = 0
@@ -450,6 +456,10 @@ class FalconSimulator:
             self._delay.append(r)
             return replace(self._delay.popleft(), t=r.t)
         return r
+
+    def write_zero(self, leds: int = 0) -> None:
+        """Hold zero torque from now on (no time passes); a no-op once closed."""
+        self._tau[:] = 0.0
 
     def close(self) -> None:
         """Zero torque; idempotent."""

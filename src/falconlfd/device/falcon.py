@@ -36,7 +36,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..plant import Reading
+from ..plant import PlantBase, Reading
 from ..units import model_to_firmware
 from .errors import (
     DeviceDisconnectedError,
@@ -95,7 +95,7 @@ class LinkStats:
     stale: int = 0
 
 
-class FalconDevice:
+class FalconDevice(PlantBase):
     """A Novint Falcon over a transport; implements :class:`~falconlfd.plant.Plant`.
 
     Parameters
@@ -127,6 +127,10 @@ class FalconDevice:
         Control period (s).
     """
 
+    #: A device's physics does not restart with :meth:`reset`, so a run cannot be repeated
+    #: for a seed (read by :func:`~falconlfd.plant.check_plant`).
+    reproducible = False
+
     def __init__(self, link: Transport, *, firmware=None, realtime: bool = True,
                  reply_timeout: float = 0.01, retries: int = 2, homing: str = "guide",
                  homing_timeout: float = 60.0, notify: Callable[[str], None] | None = None,
@@ -155,8 +159,11 @@ class FalconDevice:
         self.last_command: tuple[int, int, int] = (0, 0, 0)
 
     # ---- the protocol --------------------------------------------------------------------
-    def reset(self) -> Reading:
-        """Connect (upload the firmware and home if needed), zero torque, clock at 0."""
+    def reset(self, *, seed: int | None = None) -> Reading:
+        """Connect (upload the firmware and home if needed), zero torque, clock at 0.
+
+        ``seed`` is accepted for the protocol and ignored: a device's physics does not
+        restart (an emulated link takes its seed at construction)."""
         if self._closed:
             raise TransportError(f"{self.name}: the device was closed")
         if not self._opened:
