@@ -5,8 +5,9 @@ demonstration (a minimum-jerk reach with tremor, :class:`~falconlfd.demonstrator
 that begins :data:`HAND_LEAD` seconds after the recording starts. The simulator runs in
 virtual time; the app wraps it in :class:`RealtimeSim` so the 1 kHz loop paces it in
 wall-clock time and a person watching the page sees the motion as it happens. ``usb`` is
-the real Falcon (the helper moves the grip); ``mujoco`` is the independent plant when the
-installed package has it.
+the real Falcon (the helper moves the grip); ``mujoco`` replays on the independent MuJoCo
+plant (its demonstrations are recorded on the simulator, since only the scripted hand moves
+the grip there).
 """
 
 from __future__ import annotations
@@ -113,7 +114,8 @@ class DeviceOptions:
         if self.kind not in DEVICES:
             raise InputError(f"device must be one of {', '.join(DEVICES)}, got {self.kind!r}")
         if not (math.isfinite(self.reach_duration) and self.reach_duration > 0):
-            raise InputError(f"reach_duration must be a positive number of seconds, got {self.reach_duration!r}")
+            raise InputError(f"reach_duration must be a positive number of seconds, "
+                             f"got {self.reach_duration!r}")
         if not (math.isfinite(self.payload_grams) and self.payload_grams >= 0):
             raise InputError(f"payload_grams must be >= 0 g, got {self.payload_grams!r}")
 
@@ -172,15 +174,11 @@ def open_device(opts: DeviceOptions, *, purpose: str, notify: Callable[[str], No
 
         image = load_firmware(opts.firmware) if opts.firmware is not None else None
         return OpenedDevice(open_falcon(opts.serial, firmware=image, notify=say))
-    if opts.kind == "mujoco":
-        try:
-            from ..mujoco import MujocoPlant  # type: ignore[import-not-found]
-        except ImportError:
-            raise InputError("--device mujoco needs the MuJoCo plant (falconlfd.mujoco), which this "
-                             "installation does not have; use sim or emulated") from None
-        plant = MujocoPlant()
-        hand = None
-        return OpenedDevice(RealtimeSim(plant) if not getattr(plant, "realtime", False) else plant, plant, hand)
+    if opts.kind == "mujoco" and purpose == "replay":
+        from ..mujoco_plant import MujocoFalcon
+
+        plant = MujocoFalcon(payload=_payload(opts.payload_grams), seed=opts.seed, start=start)
+        return OpenedDevice(RealtimeSim(plant), plant, None)
     hand = None
     if purpose == "record":
         hand = ScriptedHand(opts.reach[0], opts.reach[1], opts.reach_duration, seed=opts.seed)
@@ -198,3 +196,22 @@ def open_device(opts: DeviceOptions, *, purpose: str, notify: Callable[[str], No
     dev = emulated_falcon(sim=sim, realtime=True, hand=hand, homed=True, firmware=image,
                           link_options={"p0": p0} if p0 is not None else None, notify=say)
     return OpenedDevice(dev, sim, hand)
+
+
+def warm_up() -> None:
+    """Compile and import what the loop uses (kernels, controllers, fitting) before any
+    real-time run, so the first cycle of the first recording or replay is not late: a
+    short replay and a recording on the simulator in virtual time."""
+    from ..control import make_controller
+    from ..demonstrator import MinimumJerkReach, scripted_demonstration
+    from ..fitting import fit_trajectory
+    from ..loop import run_replay
+    from ..sim import FalconSimulator
+    from ..trajectory import minimum_jerk_trajectory
+
+    traj = minimum_jerk_trajectory((0.0, 0.0, 0.11), (0.0, 0.01, 0.115), 0.05)
+    for name in ("adaptive", "gravity"):
+        run_replay(FalconSimulator(seed=0, start=traj.start), make_controller(name), traj, approach=0.01)
+    demo, _ = scripted_demonstration(MinimumJerkReach((0.0, 0.0, 0.11), (0.0, 0.02, 0.12), 0.3, seed=0),
+                                     idle_before=0.3, idle_after=0.3, seed=0)
+    fit_trajectory(demo)

@@ -31,6 +31,8 @@ def _root() -> None:
 from . import _device  # noqa: E402,F401,I001
 from . import _experiment, _model  # noqa: E402,F401  (they register their commands)
 
+from . import _app  # noqa: E402,F401  (the helper's web app; a block of its own)
+
 
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``error: message`` to stderr and return the Exit to raise."""

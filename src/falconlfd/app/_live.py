@@ -1,0 +1,130 @@
+"""Live view: frames for the page, read from a run log the loop fills, never from the loop.
+
+The 1 kHz loop writes each cycle into its :class:`~falconlfd.loop.RunLog` (preallocated
+columns, ``log.n`` rows valid) and does nothing for the page. :class:`LogReader` runs in
+the server's thread: each frame (:data:`FRAME_HZ` a second) it takes the rows written
+since the last frame, keeps one every :data:`TRACE_EVERY` (100 points a second for the
+traces) and summarises the loop's timing over those rows. Nothing here allocates in, waits
+on or locks the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FRAME_HZ", "TRACE_EVERY", "LogReader", "grams_estimate"]
+
+#: Frames a second sent to each page (the issue asks for 30 or more).
+FRAME_HZ = 40.0
+#: One trace point every this many loop cycles (10 ms at 1 kHz).
+TRACE_EVERY = 10
+#: Most points of history sent to a page that (re)connects.
+HISTORY_POINTS = 3000
+#: Window (cycles) of the payload estimate's mean and spread.
+ESTIMATE_WINDOW = 500
+
+
+def grams_estimate(log, n: int, nominal_mass: float, window: int = ESTIMATE_WINDOW):
+    """Toy weight (g) and its spread from the last ``window`` rows of ``log.m_hat``.
+
+    The adaptive law's mass estimate is ``m_hat = gamma_hat m_bar`` (mass units of 0.1 g);
+    the toy is what exceeds the unloaded effector's ``nominal_mass``. The uncertainty shown
+    is the standard deviation of the estimate over the window (how much it still moves),
+    not a confidence interval. Returns ``(None, None)`` without estimates.
+    """
+    from ..units import GRAMS_PER_MASS_UNIT
+
+    if n <= 0:
+        return None, None
+    m = log.m_hat[max(0, n - window):n]
+    m = m[np.isfinite(m)]
+    if m.size == 0:
+        return None, None
+    g = (m - nominal_mass) * GRAMS_PER_MASS_UNIT
+    return float(g.mean()), float(g.std())
+
+
+def _mm(a: np.ndarray) -> list:
+    return np.nan_to_num(a * 1e3, nan=0.0).round(2).tolist()
+
+
+class LogReader:
+    """Reads a run log incrementally for the page (see the module docstring).
+
+    Parameters
+    ----------
+    log : RunLog
+        The log the loop is filling.
+    nominal_mass : float
+        Unloaded effector mass (mass units) for the toy's weight.
+    """
+
+    def __init__(self, log, nominal_mass: float) -> None:
+        self.log = log
+        self.nominal_mass = float(nominal_mass)
+        self.cursor = 0
+        self.overruns = 0
+        self.cycles = 0
+
+    def _rows(self, a: int, b: int) -> dict[str, Any]:
+        log = self.log
+        idx = np.arange(a, b, TRACE_EVERY)
+        if idx[-1] != b - 1:
+            idx = np.append(idx, b - 1)  # the newest row always
+        x = log.truth_x if log.has_truth else log.x
+        out = {"t": np.round(log.t[idx], 4).tolist(), "x": _mm(x[idx]),
+               "phase": log.phase[idx].astype(int).tolist()}
+        xd = log.x_d[idx]
+        if np.isfinite(xd).any():
+            out["x_d"] = _mm(xd)
+        v = log.truth_v[idx] if log.has_truth else log.v[idx]
+        if np.isfinite(v).any():
+            out["speed"] = np.nan_to_num(np.linalg.norm(v, axis=1) * 1e3).round(1).tolist()
+        return out
+
+    def history(self) -> dict[str, Any]:
+        """Every row written so far, decimated to at most :data:`HISTORY_POINTS` (for a page
+        that connects while the run goes on)."""
+        n = int(self.log.n)
+        if n == 0:
+            return {"t": [], "x": [], "phase": []}
+        step = max(TRACE_EVERY, int(math.ceil(n / HISTORY_POINTS)))
+        log = self.log
+        idx = np.append(np.arange(0, n - 1, step), n - 1)
+        x = log.truth_x if log.has_truth else log.x
+        out = {"t": np.round(log.t[idx], 4).tolist(), "x": _mm(x[idx]),
+               "phase": log.phase[idx].astype(int).tolist()}
+        if np.isfinite(log.x_d[idx]).any():
+            out["x_d"] = _mm(log.x_d[idx])
+        return out
+
+    def frame(self) -> dict[str, Any] | None:
+        """The rows since the last frame (None if the loop wrote none)."""
+        log = self.log
+        n = int(log.n)
+        a = self.cursor
+        if n <= a:
+            return None
+        self.cursor = n
+        out = self._rows(a, n)
+        per = log.period[max(a, 1):n]
+        per = per[np.isfinite(per)]
+        self.overruns += int(np.count_nonzero(log.overrun[a:n]))
+        self.cycles = n
+        k = n - 1
+        grams, sd = grams_estimate(log, n, self.nominal_mass)
+        out["loop"] = {"cycles": n, "overruns": self.overruns,
+                       "period_ms_mean": round(float(per.mean()) * 1e3, 4) if per.size else None,
+                       "period_ms_max": round(float(per.max()) * 1e3, 4) if per.size else None,
+                       "realtime": bool(log.realtime)}
+        out["now"] = {"t": float(log.t[k]), "phase": int(log.phase[k]), "buttons": int(log.buttons[k]),
+                      "gamma_hat": None if not math.isfinite(log.gamma_hat[k]) else float(log.gamma_hat[k]),
+                      "grams": grams, "grams_sd": sd}
+        if log.has_truth and math.isfinite(float(log.truth_payload[k])):
+            from ..units import GRAMS_PER_MASS_UNIT
+
+            out["now"]["true_grams"] = float(log.truth_payload[k]) * GRAMS_PER_MASS_UNIT
+        return out

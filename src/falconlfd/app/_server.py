@@ -1,0 +1,307 @@
+"""The HTTP + WebSocket API (FastAPI) and the page's static files.
+
+Every action of the page is one of these endpoints, documented on the server's own
+OpenAPI page (``/docs``, with the token), so a school's switch software or a BCI program
+can drive the station too. Errors answer ``{"detail": "..."}`` with 400 (bad input), 404
+(no such draft or task), 409 (not now: busy, locked, another page controls) or 401 (no
+token).
+
+WebSocket ``/api/live``: the server sends
+
+* ``{"type": "hello", "state": {...}, "history": {...} | null}`` once on connect (the
+  current activity's trace so far, so a page that reconnects loses nothing it could show);
+* ``{"type": "state", "state": {...}}`` whenever the station's state changes;
+* ``{"type": "frame", "seq": n, "activity": id, ...}`` :data:`~._live.FRAME_HZ` times a
+  second while an activity runs: the new trace points (``t``, ``x`` and ``x_d`` in mm,
+  ``speed`` in mm/s), ``now`` (phase, grip buttons, payload estimate in grams with its
+  spread) and ``loop`` (cycles, overruns, period statistics);
+* ``{"type": "events", "events": [...]}``: play-session events as they arrive (switch
+  presses accepted or filtered with the reason, task starts and stops);
+
+and accepts ``{"type": "stop"}`` (the same as ``POST /api/stop``) and ``{"type": "ping"}``.
+A slow page never slows the server: each page has a small queue and misses frames, not
+the loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import pathlib
+from importlib import resources
+from typing import Any
+
+from fastapi import Body, FastAPI, Header, Request, WebSocket, WebSocketDisconnect
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
+
+from ..errors import FalconError
+from ._live import FRAME_HZ
+from ._station import Station, StationError
+
+__all__ = ["create_app", "STATIC_DIR"]
+
+_log = logging.getLogger("falconlfd.app")
+#: The page's files, served by the package (no CDN: the page works offline).
+STATIC_DIR = pathlib.Path(str(resources.files("falconlfd.app") / "static"))
+#: Messages a page may have waiting before it misses frames.
+CLIENT_QUEUE = 8
+
+
+# ---- request bodies (documented on the OpenAPI page) ----------------------------------------
+class RecordBody(BaseModel):
+    trigger: str = Field("now", description="'now' starts at once; 'grip' waits for the grip button")
+    gravity: bool = Field(False, description="gravity compensation while recording (else zero torque)")
+
+class ChooseBody(BaseModel):
+    word: str = Field(..., description="'faithful', 'smooth' or 'very smooth'")
+
+class PreviewBody(BaseModel):
+    rate: float = Field(0.5, description="fraction of the demonstrated speed (0.25, 0.5 or 0.75)")
+
+class RetargetBody(BaseModel):
+    start_mm: list[float] | None = Field(None, description="new start point (x, y, z) in mm")
+    end_mm: list[float] | None = Field(None, description="new end point (x, y, z) in mm")
+
+class SaveBody(BaseModel):
+    name: str = Field(..., description="the task's name in the library")
+    toy_name: str | None = None
+    toy_grams: float | None = Field(None, ge=0, lt=10000)
+    notes: str = ""
+
+class ModeBody(BaseModel):
+    mode: str = Field(..., description="'teach' or 'play' (locked)")
+
+class ControlBody(BaseModel):
+    client: str = Field(..., min_length=1, max_length=100)
+
+
+class Hub:
+    """Sends frames, state changes and events to every connected page."""
+
+    def __init__(self, station: Station) -> None:
+        self.station = station
+        self.clients: set[asyncio.Queue] = set()
+        self.seq = 0
+        self._version = -1
+        self._activity = None
+        self.frames_sent = 0
+
+    def add(self) -> asyncio.Queue:
+        q: asyncio.Queue = asyncio.Queue(CLIENT_QUEUE)
+        self.clients.add(q)
+        return q
+
+    def remove(self, q: asyncio.Queue) -> None:
+        self.clients.discard(q)
+
+    def _put(self, text: str, *, droppable: bool) -> None:
+        for q in list(self.clients):
+            if q.full():
+                if droppable:
+                    continue  # a slow page misses a frame
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    q.get_nowait()
+            q.put_nowait(text)
+
+    def tick(self) -> None:
+        st = self.station
+        a = st.activity
+        if a is not self._activity:
+            self._activity = a
+        if st.version != self._version:
+            self._version = st.version
+            self._put(json.dumps({"type": "state", "state": st.state()}), droppable=False)
+        if a is None:
+            return
+        events = st.take_events() if hasattr(st, "take_events") else []
+        if events:
+            self._put(json.dumps({"type": "events", "events": events}), droppable=False)
+        frame = st.live_frame()
+        if frame is None:
+            return
+        self.seq += 1
+        frame["type"] = "frame"
+        frame["seq"] = self.seq
+        frame["activity"] = id(a)
+        self.frames_sent += 1
+        self._put(json.dumps(frame, allow_nan=False), droppable=True)
+
+    async def run(self) -> None:
+        period = 1.0 / FRAME_HZ
+        loop = asyncio.get_running_loop()
+        nxt = loop.time()
+        while True:
+            try:
+                self.tick()
+            except Exception:  # a frame that fails must not end the live view
+                _log.exception("live frame failed")
+            nxt += period
+            delay = nxt - loop.time()
+            if delay < -period:
+                nxt = loop.time()
+                delay = 0.0
+            await asyncio.sleep(max(delay, 0.0))
+
+
+def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...] = ()):
+    """The ASGI application: the API, the page and the token guard around both."""
+    from ..library import LibraryError
+    from ._auth import TokenGuard
+
+    hub = Hub(station)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        task = asyncio.create_task(hub.run())
+        try:
+            yield
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+    api = FastAPI(title="falconlfd helper's app", version="1",
+                  description="Teach, check, save and play tasks on the Novint Falcon. Every request "
+                              "needs the token (query `token`, the cookie set by the first visit, or "
+                              "`Authorization: token ...`). WebSocket `/api/live` streams the live view; "
+                              "see the module docstring of `falconlfd.app._server`.",
+                  lifespan=lifespan)
+    api.state.hub = hub
+    api.state.station = station
+
+    # ---- errors ---------------------------------------------------------------------------
+    @api.exception_handler(FalconError)
+    async def _falcon_error(request: Request, exc: FalconError):
+        status = 400
+        if isinstance(exc, StationError):
+            status = 409
+        if isinstance(exc, StationError) and str(exc).startswith("no draft"):
+            status = 404
+        if isinstance(exc, LibraryError) and "no task" in str(exc):
+            status = 404
+        return JSONResponse({"detail": str(exc)}, status_code=status)
+
+    @api.exception_handler(OSError)
+    async def _os_error(request: Request, exc: OSError):
+        return JSONResponse({"detail": f"file error: {exc}"}, status_code=500)
+
+    Client = Header(default=None, alias="X-Client", description="The page's client id (control).")
+
+    # ---- page -------------------------------------------------------------------------------
+    @api.get("/", include_in_schema=False)
+    def index():
+        return FileResponse(STATIC_DIR / "index.html", headers={"Cache-Control": "no-store"})
+
+    api.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+    # ---- station ------------------------------------------------------------------------------
+    @api.get("/api/state", summary="The station: device, mode, what runs, drafts, who controls")
+    def get_state() -> dict[str, Any]:
+        return station.state()
+
+    @api.post("/api/control", summary="This client takes control (the others watch)")
+    def take_control(body: ControlBody) -> dict[str, Any]:
+        station.take_control(body.client)
+        return station.state()
+
+    @api.post("/api/mode", summary="Teach mode, or play mode (locked)")
+    def set_mode(body: ModeBody, client: str | None = Client) -> dict[str, Any]:
+        station.set_mode(body.mode, client)
+        return station.state()
+
+    @api.post("/api/stop", summary="Stop whatever runs (any client, always)")
+    def stop() -> dict[str, Any]:
+        return {"stopped": station.stop()}
+
+    # ---- teach --------------------------------------------------------------------------------
+    @api.post("/api/teach/record", summary="Start recording a demonstration into a new draft")
+    def record(body: RecordBody = Body(default_factory=RecordBody), client: str | None = Client):
+        d = station.record(client, trigger=body.trigger, gravity=body.gravity)
+        return d.to_json()
+
+    @api.post("/api/teach/record/start", summary="A recording armed for the grip button starts now")
+    def record_start(client: str | None = Client):
+        station.start_now(client)
+        return station.state()
+
+    @api.get("/api/drafts", summary="The recorded demonstrations not yet saved")
+    def drafts():
+        return [d.to_json() for d in station.drafts.values()]
+
+    @api.post("/api/drafts/{did}/check", summary="Fit at three smoothing levels: numbers, warnings, curves")
+    def check(did: str):
+        return station.check(did)
+
+    @api.post("/api/drafts/{did}/choose", summary="Choose the smoothing level")
+    def choose(did: str, body: ChooseBody, client: str | None = Client):
+        return station.choose(did, body.word, client).to_json()
+
+    @api.post("/api/drafts/{did}/retarget", summary="Move the start and/or end point")
+    def retarget(did: str, body: RetargetBody, client: str | None = Client):
+        return station.retarget(did, client, start=body.start_mm, end=body.end_mm)
+
+    @api.post("/api/drafts/{did}/preview", summary="Replay on the robot at reduced speed")
+    def preview(did: str, body: PreviewBody = Body(default_factory=PreviewBody), client: str | None = Client):
+        station.preview(did, client, rate=body.rate)
+        return station.state()
+
+    @api.post("/api/drafts/{did}/save", summary="Save to the library as a task")
+    def save(did: str, body: SaveBody, client: str | None = Client):
+        return station.save(did, client, name=body.name, toy_name=body.toy_name, toy_grams=body.toy_grams,
+                            notes=body.notes)
+
+    @api.delete("/api/drafts/{did}", summary="Discard a draft (its file is deleted)")
+    def discard(did: str, client: str | None = Client):
+        station.discard(did, client)
+        return {"discarded": did}
+
+    # ---- library ------------------------------------------------------------------------------
+    @api.get("/api/tasks", summary="The library's tasks")
+    def tasks():
+        return station.tasks()
+
+    @api.get("/api/tasks/{name}/path", summary="A task's path (mm, decimated) for the views")
+    def task_path(name: str):
+        return station.task_path(name)
+
+    if hasattr(station, "install_play_routes"):
+        station.install_play_routes(api, Client)
+
+    # ---- live ---------------------------------------------------------------------------------
+    @api.websocket("/api/live")
+    async def live(ws: WebSocket):
+        await ws.accept()
+        q = hub.add()
+        try:
+            hello = {"type": "hello", "state": station.state(), "history": station.live_history(),
+                     "frame_hz": FRAME_HZ}
+            await ws.send_text(json.dumps(hello, allow_nan=False))
+
+            async def pump():
+                while True:
+                    await ws.send_text(await q.get())
+
+            sender = asyncio.create_task(pump())
+            try:
+                while True:
+                    text = await ws.receive_text()
+                    try:
+                        msg = json.loads(text)
+                    except ValueError:
+                        continue
+                    if isinstance(msg, dict) and msg.get("type") == "stop":
+                        await asyncio.to_thread(station.stop)
+                    elif isinstance(msg, dict) and msg.get("type") == "ping" and not q.full():
+                        q.put_nowait(json.dumps({"type": "pong"}))
+            finally:
+                sender.cancel()
+        except WebSocketDisconnect:
+            pass
+        finally:
+            hub.remove(q)
+
+    return TokenGuard(api, token, port=port, hosts=hosts)
