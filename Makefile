@@ -11,7 +11,7 @@ OUT ?= out/paper
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,test]'
+	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,primitives,test]'
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -38,7 +38,7 @@ def test_fit_writes_a_trajectory_with_its_source(tmp_path, demo_file, capsys):
     out = tmp_path / "traj.h5"
     code, stdout, err = _run(capsys, "fit", demo_path, "-o", out, "--csv", tmp_path / "t.csv")
     assert code == 0, err
-    assert "fitted" in stdout and "discrepancy" in stdout
+    assert "fitted" in stdout and "smooth" in stdout  # smooth by default
     traj = load_trajectory(out)
     np.testing.assert_array_equal(traj.xd[[0, -1]], 0.0)  # rest to rest by default on the CLI
     assert traj.meta["rest_to_rest"]["enabled"]
@@ -69,7 +69,7 @@ def test_show_summarises_and_plots(tmp_path, demo_file, capsys):
     png = tmp_path / "plot.png"
     code, stdout, err = _run(capsys, "show", out, "--plot", png)
     assert code == 0, err
-    for word in ("duration", "start", "end", "peak speed", "Smoothing", "discrepancy", "cut-off"):
+    for word in ("duration", "start", "end", "peak speed", "Smoothing", "smooth", "cut-off"):
         assert word in stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     code, stdout, _ = _run(capsys, "show", demo_path)

@@ -290,7 +290,7 @@ def _errors(traj, reach, lo=None, hi=None):
 
 def test_fit_accuracy_beats_finite_differences(paper_demo):
     reach, demo, truth = paper_demo
-    traj = fit_trajectory(demo)
+    traj = fit_trajectory(demo, smoothing="faithful")  # against the true (trembling) hand
     ep, ev, ea = _errors(traj, reach)
     t = traj.t + traj.meta["t_offset"]
     m = (demo.t >= t[0]) & (demo.t <= t[-1])
@@ -306,7 +306,7 @@ def test_fit_accuracy_beats_finite_differences(paper_demo):
 def test_gcv_undersmooths_quantised_data(paper_demo):
     """Why auto is the discrepancy principle: GCV follows the quantisation staircase."""
     reach, demo, _ = paper_demo
-    auto = fit_trajectory(demo)
+    auto = fit_trajectory(demo, smoothing="auto")
     gcv = fit_trajectory(demo, smoothing="gcv")
     assert auto.meta["smoothing"]["criterion"] == "discrepancy"
     assert gcv.meta["smoothing"]["criterion"] == "gcv"
@@ -397,7 +397,7 @@ def test_short_gaps_are_bridged_long_ones_fail(paper_demo):
 def test_jitter_is_tolerated_by_using_the_true_times():
     reach = MinimumJerkReach(PAPER_START, PAPER_END, 1.5, t_start=0.5, seed=9)
     demo, _ = scripted_demonstration(reach, jitter=3e-4, seed=9)
-    traj = fit_trajectory(demo)
+    traj = fit_trajectory(demo, smoothing="faithful")
     assert _errors(traj, reach)[1] < 1e-3
     # the same counts stamped with the nominal times fit worse
     nominal = np.round(demo.t * 1000.0) / 1000.0

@@ -64,7 +64,8 @@ def test_trajectory_round_trip_with_source(tmp_path, demo_traj):
     for a in ("t", "x", "xd", "xdd", "q", "qd", "qdd"):
         np.testing.assert_array_equal(getattr(back, a), getattr(traj, a))
     assert _strip(back.meta) == traj.meta
-    assert back.meta["smoothing"]["criterion"] == "discrepancy"
+    assert back.meta["smoothing"]["criterion"] == "smooth"
+    assert back.meta["smoothing"]["smooth"]["cutoff_hz"] > 0
     src = load_demonstration(p)  # the embedded source demonstration
     np.testing.assert_array_equal(src.ticks, demo.ticks)
     assert file_kind(p) == "trajectory"

@@ -22,8 +22,9 @@ MAX_GAP_CAP = 1.0
 MARGIN_CAP = 10.0
 IDLE_CAP = 0.05
 
-_SMOOTHING_HELP = ("auto (discrepancy principle at the encoder noise level), gcv, "
-                   "p=<MATLAB csaps p>, lambda=<scipy lambda>, noise=<metres>")
+_SMOOTHING_HELP = ("smooth (default: cut-off below the 8-12 Hz tremor, adapted to the movement's speed), "
+                   "faithful or auto (discrepancy principle at the encoder noise level: keeps the tremor), "
+                   "gcv, p=<MATLAB csaps p>, lambda=<scipy lambda>, noise=<metres>")
 
 
 def _fmt_point(p) -> str:
@@ -35,7 +36,7 @@ def fit(
     demo: Annotated[pathlib.Path, typer.Argument(help="Demonstration file (HDF5).")],
     output: Annotated[pathlib.Path | None, typer.Option("-o", "--output",
                       help="Trajectory file to write (default: DEMO with suffix .traj.h5).")] = None,
-    smoothing: Annotated[str, typer.Option(help=_SMOOTHING_HELP)] = "auto",
+    smoothing: Annotated[str, typer.Option(help=_SMOOTHING_HELP)] = "smooth",
     rate: Annotated[float, typer.Option(help=f"Output rate in Hz (the control rate) {caps(*RATE_CAP, 'Hz')}.",
                                         callback=bounded(*RATE_CAP, "Hz"))] = 1000.0,
     rest_to_rest: Annotated[bool, typer.Option(

@@ -10,10 +10,13 @@ The pipeline (paper section II, demonstration mode):
 2. **Check gaps** (:func:`~falconlfd.fitting._prepare.check_gaps`): short ones are
    bridged by the spline (it uses the true sample times), long ones are an error.
 3. **Fit** a cubic smoothing spline per Cartesian axis
-   (:func:`~falconlfd.fitting._spline.smoothing_spline`); automatic smoothing uses the
-   discrepancy principle with the noise level of the encoders
+   (:func:`~falconlfd.fitting._spline.smoothing_spline`). The default, ``"smooth"``,
+   sets a cut-off below the helper's 8-12 Hz tremor adapted to the movement's own speed
+   (:mod:`falconlfd.fitting._tremor`), and never smooths less than the faithful fit;
+   the faithful fit (``"auto"`` or ``"faithful"``) uses the discrepancy principle with the
+   noise level of the encoders
    (:func:`~falconlfd.fitting._noise.encoder_noise_std`, or the data's own
-   difference-based estimate when that is larger).
+   difference-based estimate when that is larger) and keeps the tremor.
 4. **Evaluate** position, velocity and acceleration on a uniform grid at ``rate``,
    from ``margin`` seconds before the motion starts to ``margin`` after it ends. The
    motion's start (step 1) is refined on a heavily smoothed copy of the samples (a
@@ -122,12 +125,15 @@ def _meta_spline(spl: SmoothingSpline, spec: SmoothingSpec) -> dict[str, Any]:
                      "cutoff_hz": float(spl.cutoff_hz[c]), "gcv": float(spl.gcv[c]),
                      "dof": float(spl.dof[c]), "at_bound": bool(spl.at_bound[c]),
                      "noise_std": None if spl.noise_std is None else float(spl.noise_std[c])})
-    return {"requested": spec.text, "criterion": spl.criterion, "axes": axes,
+    out = {"requested": spec.text, "criterion": spl.criterion, "axes": axes,
             "scaled_parameter": "mu = lambda / mean_spacing**3",
             "objective": "sum (y - f)^2 + lambda * integral f''^2 (scipy); lambda = (1 - p) / p (csaps)"}
+    if spl.info is not None:
+        out["smooth"] = spl.info
+    return out
 
 
-def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "auto",
+def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "smooth",
                    rate: float = DEFAULT_RATE, rest_to_rest: bool = False, trim: bool = True,
                    idle_threshold: float = DEFAULT_IDLE_THRESHOLD, max_gap: float = DEFAULT_MAX_GAP,
                    margin: float = DEFAULT_MARGIN) -> Trajectory:
@@ -138,7 +144,9 @@ def fit_trajectory(demo: Demonstration, *, smoothing: str | SmoothingSpec = "aut
     demo : Demonstration
         The recording.
     smoothing : str or SmoothingSpec
-        ``"auto"`` (default: discrepancy principle at the encoder noise level), ``"gcv"``,
+        ``"smooth"`` (default: a cut-off below the tremor band adapted to the movement's
+        speed), ``"auto"`` or ``"faithful"`` (discrepancy principle at the encoder noise
+        level: follows the tremor), ``"gcv"``,
         ``"noise=<m>"``, ``"p=<csaps p>"``, ``"lambda=<scipy lambda>"``, or a
         :class:`~falconlfd.fitting.SmoothingSpec`.
     rate : float

@@ -66,6 +66,7 @@ import numpy as np
 
 from ..errors import InputError
 from ._smoothing import SmoothingSpec, p_from_lam, parse_smoothing
+from ._tremor import movement_cutoff, mu_for_cutoff
 
 __all__ = ["SmoothingSpline", "smoothing_spline", "gcv_score", "MIN_SAMPLES"]
 
@@ -99,11 +100,13 @@ class SmoothingSpline:
         The selected lambda sits at an end of the search interval (the data may be too
         noisy or too clean for the criterion; consider an explicit lambda).
     criterion : str
-        ``"gcv"``, ``"discrepancy"`` or ``"fixed"`` (lambda given).
+        ``"gcv"``, ``"discrepancy"``, ``"smooth"`` or ``"fixed"`` (lambda given).
     noise_std : ndarray, shape (k,), or None
         The noise level the discrepancy criterion matched.
     squeeze : bool
         Whether the data were 1-D (then evaluation returns 1-D arrays).
+    info : dict or None
+        How ``"smooth"`` chose its cut-off (:func:`~falconlfd.fitting._tremor.movement_cutoff`).
     """
 
     t: np.ndarray
@@ -118,6 +121,7 @@ class SmoothingSpline:
     criterion: str = "fixed"
     noise_std: np.ndarray | None = None
     squeeze: bool = False
+    info: dict | None = None
     _coef: tuple[np.ndarray, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -395,7 +399,16 @@ def smoothing_spline(t, Y, smoothing: str | SmoothingSpec | None = "auto", *,
         raise InputError("the discrepancy criterion needs the noise level (noise_std)")
     prob = _Problem(t, Y)
     h3 = prob.hbar ** 3
-    if spec.auto:
+    info = None
+    if spec.auto and criterion == "smooth":
+        fc, info = movement_cutoff(lambda f: _derivs_at(prob, t, Y, mu_for_cutoff(f, prob.hbar)), spec)
+        mu = np.full(ncol, mu_for_cutoff(fc, prob.hbar))
+        at_bound = np.zeros(ncol, dtype=bool)
+        if sigma is not None:  # never less smooth than the discrepancy principle
+            logmu_d, _ = _select(prob, spec, "discrepancy", sigma)
+            info["discrepancy_lambda"] = (10.0 ** logmu_d * h3).tolist()
+            mu = np.maximum(mu, 10.0 ** logmu_d)
+    elif spec.auto:
         logmu, at_bound = _select(prob, spec, criterion, sigma)
         mu = 10.0 ** logmu
     else:
@@ -415,7 +428,21 @@ def smoothing_spline(t, Y, smoothing: str | SmoothingSpec | None = "auto", *,
     dof = prob.n - tr
     return SmoothingSpline(t=t, g=g, M=M, lam=mu * h3, mu=mu, gcv=gcv, dof=dof, auto=spec.auto,
                            at_bound=at_bound, criterion=criterion,
-                           noise_std=sigma if criterion == "discrepancy" else None, squeeze=squeeze)
+                           noise_std=sigma if criterion in ("discrepancy", "smooth") else None,
+                           squeeze=squeeze, info=info)
+
+
+def _derivs_at(prob: _Problem, t: np.ndarray, Y: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and acceleration at the knots of the spline at one ``mu`` (all columns)."""
+    ncol = Y.shape[1]
+    prob.solve(np.full(ncol, mu), trace=False)
+    G, RES = prob._last
+    M = np.zeros_like(Y)
+    M[1:-1] = G / prob.hbar ** 2
+    spl = SmoothingSpline(t=t, g=Y - RES, M=M, lam=np.full(ncol, mu * prob.hbar ** 3), mu=np.full(ncol, mu),
+                          gcv=np.full(ncol, np.nan), dof=np.full(ncol, np.nan), auto=False,
+                          at_bound=np.zeros(ncol, dtype=bool))
+    return spl(t, 1), spl(t, 2)
 
 
 def gcv_score(t, Y, lam) -> np.ndarray:
