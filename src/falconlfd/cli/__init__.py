@@ -29,6 +29,7 @@ def _root() -> None:
 
 
 from . import _device  # noqa: E402,F401,I001
+from . import _retarget  # noqa: E402,F401  (retarget, rescale, promp)
 from . import _experiment, _model  # noqa: E402,F401  (they register their commands)
 
 from . import _app  # noqa: E402,F401  (the helper's web app; a block of its own)

@@ -90,7 +90,7 @@ class TaskDistribution:
         """``n`` sample paths at phases ``z``, shape (n, M, 3)."""
         return self.promp.sample_trajectories(self._phase(z), int(n), np.random.RandomState(seed))[:, :-1]
 
-    def condition(self, z: float, point, std: float = 1e-4) -> TaskDistribution:
+    def condition(self, z: float, point, std: float = 1e-5) -> TaskDistribution:
         """The distribution of paths that pass through ``point`` (m) at phase ``z``.
 
         ``std`` (m) is how tightly (the standard deviation of the via point).
