@@ -111,7 +111,8 @@ def test_replay_fault_ends_in_a_clear_message(recorded, capsys):
     assert code == 3
     assert "link stalled" in err and "zero torque was sent" in err
     log = RunLog.load(out)  # the partial log is written
-    assert log.meta["stop_reason"] == "error: LinkStalledError" and abs(log.n - 300) < 10
+    # the fault time counts from the trajectory's start, like --payload (issue 8)
+    assert log.meta["stop_reason"] == "error: LinkStalledError" and abs(log.n - log.start_index - 300) < 10
 
 
 @pytest.mark.parametrize("args, message", [

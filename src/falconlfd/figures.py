@@ -13,7 +13,11 @@ import numpy as np
 
 from ._io import atomic_path
 
-__all__ = ["paper_figures", "run_log_figure", "PLOT_FORMATS"]
+__all__ = ["paper_figures", "run_log_figure", "PLOT_FORMATS", "PAPER_FIGURES"]
+
+#: The files :func:`paper_figures` may write (those of a controller without a sliding
+#: variable or payload estimate are left out).
+PAPER_FIGURES = ("positions_velocities.png", "paths_3d.png", "s_norm.png", "payload_estimate.png")
 
 #: File suffixes matplotlib writes here (``--plot`` refuses any other before any work).
 PLOT_FORMATS = ("png", "pdf", "svg")
@@ -158,12 +162,6 @@ def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, 
     files.append(_finish_time_plot(plt, fig, ax, events, "gamma", title, out / "payload_estimate.png"))
     return files
 
-
-
-def figure_names(logs: Mapping[str, object]) -> list[str]:
-    """The files :func:`paper_figures` writes for these logs (to check them before a run)."""
-    names = ["positions_velocities.png", "paths_3d.png", "s_norm.png", "payload_estimate.png"]
-    return names
 
 
 def run_log_figure(log, path: pathlib.Path, *, title: str = "", torque_limit: float | None = None

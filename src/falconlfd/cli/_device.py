@@ -26,6 +26,7 @@ import typer
 
 from ..errors import InputError
 from . import app
+from ._common import Force, bounded, caps, check_output_dir, check_outputs, signal_exit_code, signal_name
 
 
 class DeviceKind(enum.StrEnum):
@@ -56,8 +57,10 @@ _STOPPED = 3
 class StatusLine:
     """``on_cycle`` callback printing one live line to stderr about ten times a second."""
 
-    def __init__(self, enabled: bool | None = None, every: int = 100, label: str = "") -> None:
+    def __init__(self, enabled: bool | None = None, every: int = 100, label: str = "",
+                 adapts: bool = True) -> None:
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.adapts = adapts  # whether the controller has a payload estimate to show
         self.every = every
         self.label = label
         self._k = 0
@@ -77,8 +80,9 @@ class StatusLine:
         m = log.m_hat[k]
         parts = [f"{self.label}t {log.t[k]:7.3f} s", f"{rate:7.0f} Hz", f"overruns {self._overruns}",
                  f"x ({x[0]:6.1f}, {x[1]:6.1f}, {x[2]:6.1f}) mm"]
-        if g == g:
-            parts.append(f"gamma_hat {g:.3f} (m_hat {m:.0f})")
+        if g == g and self.adapts:
+            pinned = " AT BOUND" if g <= 0.0 or g >= 1.0 else ""
+            parts.append(f"gamma_hat {g:.3f}{pinned} (m_hat {m:.0f})")
         sys.stderr.write("\r" + "  ".join(parts) + "   ")
         sys.stderr.flush()
         self._shown = True
@@ -153,13 +157,6 @@ def _close(plant, line: StatusLine) -> None:
         plant.close()
 
 
-def _check_output_dir(path: pathlib.Path | None) -> None:
-    """Refuse an output path in a missing directory before anything moves."""
-
-    if path is not None and not path.parent.is_dir():
-        raise InputError(f"{path}: directory {path.parent} does not exist")
-
-
 def _period_line(log) -> str:
     st = log.period_stats()
     if not log.realtime:
@@ -201,13 +198,105 @@ def devices() -> None:
             typer.echo(f"Falcon {f.serial} ({where}, {f.description or 'no description'})")
 
 
+#: Caps of the run options (stated in --help; a value beyond them is refused before the
+#: device moves). A recording stops by itself after RECORD_LIMIT seconds.
+RECORD_LIMIT = 600.0
+TIME_CAP = 60.0
+SEED_CAP = 2**32 - 1
+SPEED_CAP = 2.0
+#: Largest toy (grams) a --payload entry may add: ten times the paper's 40 g toy.
+PAYLOAD_CAP_G = 400.0
+#: The scripted emulated session (record --device emulated): the reach starts this long
+#: after the start press, and the stop press comes this long after the reach ends.
+_LEAD, _TAIL = 0.5, 0.5
+
+
+def _save_log(log, path: pathlib.Path) -> pathlib.Path:
+    """Write the run log to ``path``; if that fails (disk full, directory gone), keep it in
+    the temporary directory instead, and say so. Returns where it is."""
+    import os
+    import tempfile
+
+    try:
+        log.save(path)
+        return path
+    except (OSError, InputError) as exc:
+        fd, spare = tempfile.mkstemp(prefix="falconlfd-run-", suffix=".h5")
+        os.close(fd)
+        log.save(spare)
+        _say(f"error: the run log could not be written to {path} ({exc}); it is kept in {spare}")
+        return pathlib.Path(spare)
+
+
+def _split(values: list[str] | None) -> list[str]:
+    """Repeated options that may each hold a comma-separated list, flattened."""
+    out = []
+    for v in values or []:
+        out += [p.strip() for p in v.split(",") if p.strip()]
+    return out
+
+
+def _parse_faults(faults: list[str] | None, run_end: float | None, clock: str) -> list[tuple[float, str]]:
+    """``NAME@SECONDS`` entries (repeated or comma-separated) on the run's clock, each
+    within 0..``run_end`` s."""
+    from ..device.emulated import FAULTS
+
+    out = []
+    for text in _split(faults):
+        name, _, at = text.partition("@")
+        try:
+            t = float(at)
+        except ValueError:
+            raise InputError(f"--fault {text!r}: expected NAME@SECONDS, e.g. unplug@2.0") from None
+        if name not in FAULTS:
+            raise InputError(f"--fault {text!r}: unknown fault {name!r}; known: {', '.join(FAULTS)}")
+        _check_time("--fault", text, t, run_end, clock)
+        out.append((t, name))
+    return sorted(out)
+
+
+def _check_time(option: str, text: str, t: float, run_end: float | None, clock: str) -> None:
+    import math
+
+    if not math.isfinite(t) or t < 0 or (run_end is not None and t > run_end):
+        end = f"{run_end:.3f} s" if run_end is not None else "the end"
+        raise InputError(f"{option} {text!r}: {t:g} s is outside the run; times count in seconds from "
+                         f"{clock} and must be within 0 to {end}")
+
+
+def _parse_payload(text: str, run_end: float):
+    from ..sim import PayloadSchedule
+    from ..units import GRAMS_PER_MASS_UNIT
+
+    sched = PayloadSchedule.parse(text)
+    for t, dm in sched.events:
+        grams = dm * GRAMS_PER_MASS_UNIT
+        _check_time("--payload", f"{grams:+g}g@{t:g}", t, run_end, "the trajectory's start")
+        if abs(grams) > PAYLOAD_CAP_G:
+            raise InputError(f"--payload {grams:+g}g@{t:g}: {abs(grams):g} g is above the cap of "
+                             f"{PAYLOAD_CAP_G:g} g")
+    return sched
+
+
+def _interrupted(exc: KeyboardInterrupt, kept: list[str]) -> typer.Exit:
+    """Say what an interruption kept; return the Exit with the shell's code."""
+    what = "; ".join(kept) if kept else "nothing had been recorded yet"
+    _say(f"interrupted ({signal_name(exc)}): {what}")
+    return typer.Exit(signal_exit_code(exc))
+
+
+_SEED_HELP = f"Seed of the simulated devices {caps(0, SEED_CAP)}."
+
+
 # --------------------------------------------------------------------------------------
 @app.command()
 def record(
     device: Annotated[RecordDevice, typer.Option(help="usb: the Falcon; emulated: the emulated Falcon.")],
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Demonstration file (HDF5).")],
-    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds of recording.",
-                                                   min=0.001)] = None,
+    duration: Annotated[float | None, typer.Option(
+        help=f"Stop after this many seconds of recording {caps(0.001, RECORD_LIMIT, 's')}; without it "
+             f"a recording stops by itself after {RECORD_LIMIT:g} s.",
+        callback=bounded(0.001, RECORD_LIMIT, "s"))] = None,
     gravity: Annotated[bool, typer.Option(help="Gravity compensation while recording (else zero torque).")]
     = False,
     button: Annotated[int, typer.Option(help="Grip button (bit mask) that starts and stops; 0: keyboard "
@@ -218,43 +307,78 @@ def record(
         help="emulated: the scripted hand follows this trajectory or demonstration file "
              "(default: the scripted reach).")]
     = None,
-    reach_duration: Annotated[float, typer.Option(help="emulated: duration of the scripted reach (s).",
-                                                  min=0.1)] = 6.0,
+    reach_duration: Annotated[float, typer.Option(
+        help=f"emulated: duration of the scripted reach (s) {caps(0.1, TIME_CAP, 's')}.",
+        callback=bounded(0.1, TIME_CAP, "s"))] = 6.0,
     realtime: Annotated[bool, typer.Option(help="emulated: run in real time (else virtual time).")] = False,
-    wait_timeout: Annotated[float | None, typer.Option(help="Give up waiting for the start after S s.",
-                                                       min=0.001)] = None,
+    wait_timeout: Annotated[float | None, typer.Option(
+        help=f"Give up waiting for the start after S s {caps(0.001, 3600, 's')}.",
+        callback=bounded(0.001, 3600.0, "s"))] = None,
     log_path: Annotated[pathlib.Path | None, typer.Option("--log", help="Also write the run log (HDF5).")]
     = None,
-    seed: Annotated[int, typer.Option(help="Seed of the emulated device.")] = 0,
+    fault: Annotated[list[str] | None, typer.Option(
+        help="emulated: inject NAME@SECONDS, seconds from the start of the recording (repeat or "
+             "comma-separate: stall@1,unstall@1.2; faults: drop, corrupt, stall, unstall, unplug, ...).")]
+    = None,
+    seed: Annotated[int, typer.Option(help=f"Seed of the emulated device {caps(0, SEED_CAP)}.", min=0,
+                                      max=SEED_CAP)] = 0,
     status: Annotated[bool | None, typer.Option(help="Live status line (default: on a terminal).")] = None,
+    force: Force = False,
 ) -> None:
     """Record a demonstration: the helper moves the grip; press the grip button (or Enter) to start
     and again to stop. The file grows as it goes: an interrupted session keeps its samples."""
+    from ..demonstration import MOVING_SPEED
     from ..device import hand_from_file, scripted_session
-    from ..loop import run_record
+    from ..loop import PHASE_RECORDING, run_record
     from ..plant import PlantError
     from ..safety import SafePlant, SafetyLimits
-    from ..storage import DemonstrationRecorder
+    from ..storage import DemonstrationRecorder, journal_path_for
 
     kind = device.value
-    _check_output_dir(output)
-    _check_output_dir(log_path)
+    # every check before the device moves
+    check_outputs([("-o", output), ("--log", log_path)], [("--hand", hand), ("--firmware", firmware)],
+                  force=force)
+    journal = journal_path_for(output)
+    if journal.exists():
+        raise InputError(f"{journal}: an unfinished recording is here; recover it first (falconlfd recover "
+                         f"{journal}) or delete it")
+    if fault and kind != "emulated":
+        raise InputError("--fault needs --device emulated")
     hand_fn = buttons = p0 = None
+    run_end = duration
     if kind == "emulated":
         path = None
         dur = reach_duration
         if hand is not None:
             path, dur = hand_from_file(hand)
         hand_fn, buttons, _ = scripted_session(duration=dur, press_at=1.0, path=path, button=button or 1,
-                                               seed=seed)
+                                               lead=_LEAD, tail=_TAIL, seed=seed)
         p0 = hand_fn(0.0)
+        scripted = _LEAD + dur + (_TAIL if button else 0.0)  # the stop press ends it, if it is watched
+        if duration is not None and duration < _LEAD + dur:
+            _say(f"note: --duration {duration:g} s ends the recording before the scripted reach does "
+                 f"(it ends {_LEAD + dur:g} s after the start press): the demonstration will be cut in "
+                 "motion")
+        run_end = min(duration, scripted) if duration is not None else (scripted if button else RECORD_LIMIT)
+    faults = _parse_faults(fault, run_end, "the start of the recording")
     limits = SafetyLimits(workspace_margin=None, speed=None, estop_buttons=0,
                           watchdog=0.02 if gravity else None, heartbeat=gravity and kind == "usb")
-    plant, _, _ = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
-                               hand=hand_fn, buttons=buttons, p0=p0)
+    plant, _, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
+                                  hand=hand_fn, buttons=buttons, p0=p0)
     safe = SafePlant(plant, limits)
-    line = StatusLine(status, label="recording  ")
+    line = StatusLine(status, label="recording  ", adapts=False)
+    scheduled = [False]
+
+    def on_cycle(log, k: int) -> None:
+        if not scheduled[0] and link is not None and log.phase[k] == PHASE_RECORDING:
+            scheduled[0] = True  # fault times count from the first recorded sample
+            for t, name in faults:
+                link.schedule(link.t + t, name)
+        line(log, k)
+
     error = None
+    recorder = None
+    run_log = None
     try:
         keyboard = sys.stdin.isatty()
         start, stop = _keyboard_events(keyboard)
@@ -268,12 +392,15 @@ def record(
         try:
             out = run_record(plant, recorder, controller="gravity" if gravity else None, duration=duration,
                              start_button=button or None, stop_button=button or None,
-                             start=start if keyboard else None,
-                             stop=stop, wait_timeout=wait_timeout, safety=safe, on_cycle=line)
-        except KeyboardInterrupt:
+                             start=start if keyboard else None, limit=RECORD_LIMIT,
+                             stop=stop, wait_timeout=wait_timeout, safety=safe, on_cycle=on_cycle)
+        except KeyboardInterrupt as exc:
             line.done()
-            _say(f"interrupted: the samples so far are in {output}")
-            raise
+            kept = _kept_recording(recorder, output)
+            run_log = getattr(exc, "run_log", None)
+            if log_path is not None and run_log is not None and run_log.n:
+                kept.append(f"the run log so far ({run_log.n} cycles) in {_save_log(run_log, log_path)}")
+            raise _interrupted(exc, kept) from None
         except PlantError as exc:  # a safety stop or a device failure mid-run: exit 3, keep the log
             error = exc
             run_log = _partial_log(exc)
@@ -282,18 +409,33 @@ def record(
     if error is not None:
         if recorder.demonstration is not None:
             typer.echo(f"recorded {recorder.n_samples} samples -> {output} (the samples until the stop)")
+        elif journal.exists():
+            typer.echo(f"the samples so far are in {journal} (falconlfd recover {journal})")
         if log_path is not None:
-            run_log.save(log_path)
-            typer.echo(f"run log: {log_path}")
+            typer.echo(f"run log: {_save_log(run_log, log_path)}")
         typer.echo(f"stopped: {error}", err=True)
         raise typer.Exit(_STOPPED)
     demo = out.demonstration
     typer.echo(f"recorded {out.samples} samples ({demo.duration:.3f} s) -> {output} "
                f"(stopped by {out.stop_reason})")
+    v_end = demo.end_speeds()[1]
+    if v_end > MOVING_SPEED:
+        _say(f"note: the recording ended while the grip still moved ({v_end * 1e3:.0f} mm/s); `falconlfd "
+             "fit` will force a stop there: record a little rest at the end")
     typer.echo(_period_line(out.log))
     if log_path is not None:
-        out.log.save(log_path)
-        typer.echo(f"run log: {log_path}")
+        typer.echo(f"run log: {_save_log(out.log, log_path)}")
+
+
+def _kept_recording(recorder, output) -> list[str]:
+    if recorder is None:
+        return []
+    if recorder.demonstration is not None:
+        return [f"the {recorder.n_samples} samples so far in {output}"]
+    if recorder.journal_path.exists():
+        j = recorder.journal_path
+        return [f"the samples so far in {j} (falconlfd recover {j})"]
+    return []
 
 
 # --------------------------------------------------------------------------------------
@@ -308,22 +450,6 @@ class _TrajectoryClock:
         return self.schedule(t - self.offset)
 
 
-def _parse_faults(faults: list[str]) -> list[tuple[float, str]]:
-    from ..device.emulated import FAULTS
-
-    out = []
-    for text in faults:
-        name, _, at = text.partition("@")
-        try:
-            t = float(at)
-        except ValueError:
-            raise InputError(f"fault {text!r}: expected NAME@SECONDS, e.g. unplug@2.0") from None
-        if name not in FAULTS:
-            raise InputError(f"fault {text!r}: unknown fault {name!r}; known: {', '.join(FAULTS)}")
-        out.append((t, name))
-    return out
-
-
 @app.command()
 def replay(
     trajectory: Annotated[pathlib.Path, typer.Argument(help="Trajectory file (HDF5, from `falconlfd fit`).")],
@@ -333,58 +459,80 @@ def replay(
     = ReplayController.adaptive,
     payload: Annotated[str, typer.Option(
         help="emulated/sim/mujoco: payload schedule, grams at seconds from the trajectory start, "
-             "e.g. '+40g@1.5,-40g@5'.")] = "none",
+             f"comma-separated, e.g. '+40g@1.5,-40g@5' (each within the run, at most {PAYLOAD_CAP_G:g} g).")]
+    = "none",
     output: Annotated[pathlib.Path | None, typer.Option("-o", "--output",
                       help="Run log to write (default: TRAJECTORY with suffix .run.h5).")] = None,
     plot: Annotated[bool, typer.Option(help="Draw the paper's figures for this run.")] = False,
     figures: Annotated[pathlib.Path | None, typer.Option(
         help="Directory of the figures (default: beside the run log).")] = None,
-    approach: Annotated[float, typer.Option(help="Seconds to move from the grip to the start.", min=0.0)]
-    = 2.0,
-    settle: Annotated[float, typer.Option(help="Seconds holding the end.", min=0.0)] = 0.5,
-    speed_limit: Annotated[float, typer.Option(help="Safety: largest grip speed (m/s).", min=0.01)] = 0.6,
-    torque_limit: Annotated[float, typer.Option(help="Safety: largest torque per motor (counts).",
-                                                min=1.0, max=4096.0)] = 3000.0,
+    approach: Annotated[float, typer.Option(
+        help=f"Seconds to move from the grip to the start {caps(0, TIME_CAP, 's')}; lengthened when the "
+             "distance needs it (peak speed at most 0.15 m/s or half --speed-limit); 0: no approach, "
+             "and a start more than 5 mm from the grip is refused.",
+        callback=bounded(0.0, TIME_CAP, "s"))] = 2.0,
+    settle: Annotated[float, typer.Option(help=f"Seconds holding the end {caps(0, TIME_CAP, 's')}.",
+                                          callback=bounded(0.0, TIME_CAP, "s"))] = 0.5,
+    speed_limit: Annotated[float, typer.Option(
+        help=f"Safety: largest grip speed (m/s) {caps(0.01, SPEED_CAP, 'm/s')}.",
+        callback=bounded(0.01, SPEED_CAP, "m/s"))] = 0.6,
+    torque_limit: Annotated[float, typer.Option(help="Safety: largest torque per motor (counts) "
+                                                "[1 to 4096 counts].",
+                                                callback=bounded(1.0, 4096.0, "counts"))] = 3000.0,
     estop: Annotated[int, typer.Option(help="Safety: grip buttons (bit mask) that stop the motors.",
                                        min=0, max=15)] = 15,
     serial: Annotated[str | None, typer.Option(help="USB serial of the Falcon (several attached).")] = None,
     firmware: Annotated[pathlib.Path | None, typer.Option(help=_FIRMWARE_HELP)] = None,
     realtime: Annotated[bool, typer.Option(help="emulated: run in real time (else virtual time).")] = False,
     fault: Annotated[list[str] | None, typer.Option(
-        help="emulated: inject NAME@SECONDS after the start (stall, unplug, drop, corrupt, ...).")] = None,
+        help="emulated: inject NAME@SECONDS, seconds from the trajectory's start like --payload (repeat "
+             "or comma-separate: stall@1,unstall@1.2; faults: drop, corrupt, stall, unstall, unplug, ...).")]
+    = None,
     yes: Annotated[bool, typer.Option("--yes", help="usb: do not ask before the Falcon moves.")] = False,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated devices.")] = 0,
+    seed: Annotated[int, typer.Option(help=_SEED_HELP, min=0, max=SEED_CAP)] = 0,
     status: Annotated[bool | None, typer.Option(help="Live status line (default: on a terminal).")] = None,
     profile: Annotated[pathlib.Path | None, typer.Option(
         help="Device profile (from `falconlfd identify`) with this Falcon's model; default: the "
              "installed profile of the device when there is one, else Table 1.")] = None,
+    force: Force = False,
 ) -> None:
     """Replay a trajectory: move smoothly to its start, then follow it with the chosen controller."""
-    import numpy as np
-
     from ..control import make_controller
     from ..dynamics import PAPER_PARAMETERS
     from ..loop import run_replay
+    from ..loop.summary import payload_bounds, tracking_error
     from ..plant import PlantError
     from ..profile import device_serial, find_profile, load_profile
     from ..safety import SafePlant, SafetyLimits
-    from ..sim import PayloadSchedule
     from ..storage import load_trajectory
     from ..units import GRAMS_PER_MASS_UNIT
 
     kind = device.value
+    out = output if output is not None else trajectory.with_name(trajectory.stem + ".run.h5")
+    fig_dir = None
+    if plot:
+        fig_dir = figures if figures is not None else out.with_name(out.stem + "_figures")
+    inputs = [("TRAJECTORY", trajectory), ("--firmware", firmware), ("--profile", profile)]
+    check_outputs([("-o", out)], inputs, force=force)
+    if plot:
+        from ..figures import PAPER_FIGURES
+
+        check_output_dir("--figures", fig_dir, force=force, files=PAPER_FIGURES, inputs=inputs)
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise InputError("--plot needs matplotlib: pip install 'falconlfd[plot]'") from None
+    elif figures is not None:
+        raise InputError("--figures names where the figures of --plot go; add --plot")
     traj = load_trajectory(trajectory)
+    run_end = float(traj.duration) + settle
     if kind == "usb" and payload.strip().lower() not in ("", "none", "0"):
         raise InputError("--payload describes a simulated toy; with --device usb put a real one in "
                          "the holder")
     if fault and kind != "emulated":
         raise InputError("--fault needs --device emulated")
-    faults = _parse_faults(fault or [])
-    schedule = _TrajectoryClock(PayloadSchedule.parse(payload))
-    out = output if output is not None else trajectory.with_name(trajectory.stem + ".run.h5")
-    if out.resolve() == trajectory.resolve():
-        raise InputError("the run log would overwrite the trajectory; choose another --output")
-    _check_output_dir(out)
+    faults = _parse_faults(fault, run_end, "the trajectory's start")
+    schedule = _TrajectoryClock(_parse_payload(payload, run_end))
     chosen = load_profile(profile) if profile is not None else None
     # on the real Falcon a heartbeat thread also stops the motors if the loop itself hangs
     limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop,
@@ -398,44 +546,67 @@ def replay(
         chosen = find_profile(device_serial(plant) or kind)
     params = chosen.params if chosen is not None else PAPER_PARAMETERS
     ctrl = make_controller(controller.value, params=params)
+    adapts = bool(getattr(ctrl, "adapt", False))
     _say("model: " + (f"profile of {chosen.device or kind}" if chosen is not None
                       else "Table 1 (no profile)"))
     safe = SafePlant(plant, limits)
-    line = StatusLine(status)
+    line = StatusLine(status, adapts=adapts)
 
     def on_cycle(log, k: int) -> None:
-        if k == 0 and link is not None:
-            for t, name in faults:
-                link.schedule(link.t + t, name)
-        if k == log.start_index and sim is not None:
-            schedule.offset = sim.t  # payload times count from the trajectory's start
+        if k == log.start_index:  # payload and fault times count from the trajectory's start
+            if sim is not None:
+                schedule.offset = sim.t
+            if link is not None:
+                for t, name in faults:
+                    link.schedule(link.t + t, name)
         line(log, k)
+
+    def annotate(log) -> None:
+        log.meta.update(payload=schedule.schedule.describe(), torque_limit=float(torque_limit),
+                        speed_limit=float(speed_limit), faults=",".join(f"{n}@{t:g}" for t, n in faults))
 
     error = None
     try:
-        log = run_replay(plant, ctrl, traj, approach=approach or None, settle=settle, safety=safe,
+        log = run_replay(plant, ctrl, traj, approach=approach, settle=settle, safety=safe,
                          on_cycle=on_cycle)
+    except KeyboardInterrupt as exc:
+        line.done()
+        part = getattr(exc, "run_log", None)
+        kept = []
+        if part is not None and part.n:
+            annotate(part)
+            kept.append(f"the run log so far ({part.n} cycles, {part.n * part.dt:.3f} s) in "
+                        f"{_save_log(part, out)}")
+        _close(safe, line)
+        raise _interrupted(exc, kept) from None
     except PlantError as exc:  # a safety stop or a device failure: keep what was logged
         error = exc
         log = _partial_log(exc)
     finally:
         _close(safe, line)
-    if log is not None:
-        log.meta["payload"] = schedule.schedule.describe()
-        log.save(out)
-        typer.echo(f"run log: {out}")
-        typer.echo(_period_line(log))
-        sl = log.phase[: log.n] == 1
-        if sl.any() and error is None:
-            ref = traj.sample(log.t[sl])[0]
-            x = log.truth_x[sl] if log.has_truth else log.x[sl]
-            err = np.linalg.norm(x - ref, axis=1)
-            typer.echo(f"tracking error: rms {np.sqrt(np.mean(err ** 2)) * 1e3:.3f} mm, "
-                       f"max {err.max() * 1e3:.3f} mm; final gamma_hat {log.gamma_hat[log.n - 1]:.3f}")
-    if plot and log is not None:
+    annotate(log)
+    saved = _save_log(log, out)
+    typer.echo(f"run log: {saved}")
+    if log.meta.get("approach_lengthened_from") is not None:
+        typer.echo(f"approach lengthened from {log.meta['approach_lengthened_from']:g} s to "
+                   f"{log.meta['approach']:.3f} s: {log.meta['start_gap'] * 1e3:.0f} mm at a gentle speed")
+    typer.echo(_period_line(log))
+    te = tracking_error(log)
+    if te is not None and error is None:
+        msg = f"tracking error: rms {te[0] * 1e3:.3f} mm, max {te[1] * 1e3:.3f} mm"
+        if adapts:
+            msg += f"; final gamma_hat {log.gamma_hat[log.n - 1]:.3f} (m_hat {log.m_hat[log.n - 1]:.0f})"
+        typer.echo(msg)
+    if adapts:
+        from ..loop.runlog import bound_message
+
+        b = payload_bounds(log)
+        note = bound_message(b) if b is not None else None
+        if note:
+            typer.echo(f"note: {note}")
+    if plot:
         from ..figures import paper_figures
 
-        fig_dir = figures if figures is not None else out.with_name(out.stem + "_figures")
         fig_dir.mkdir(parents=True, exist_ok=True)
         t0 = float(traj.t[0])
         events = [(t0 + t, f"{dm * GRAMS_PER_MASS_UNIT:+.0f} g") for t, dm in schedule.schedule.events]
