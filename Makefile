@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/falconlfd experiment paper --out $(OUT)
+	$(VENV)/bin/falconlfd experiment paper --out $(OUT) --force
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -81,7 +81,7 @@ def test_output_that_is_a_file_exits_2(tmp_path, capsys):
     f = tmp_path / "taken"
     f.write_text("x")
     assert main(["experiment", "paper", "--out", str(f), "--no-plots"]) == 2
-    assert "exists and is not a directory" in capsys.readouterr().err
+    assert "is a file, not a directory" in capsys.readouterr().err
 
 
 def test_scenario_validation():
@@ -89,3 +89,66 @@ def test_scenario_validation():
         Scenario(toy_added=3.0, toy_removed=2.0)
     with pytest.raises(InputError, match="non-empty selection"):
         Scenario(controllers=())
+
+
+# ---- issue 8: every misuse a user will try -------------------------------------------------
+@pytest.mark.parametrize("argv, match", [
+    (["--controllers", "adaptive,adaptive"], "names adaptive more than once"),
+    (["--lambda", "0"], "'--lambda': 0 1/s is too small: it must be greater than 0"),
+    (["--lambda", "nan"], "not a finite number"),
+    (["--toy-grams", "1e12"], "above the cap of 400 g"),
+    (["--toy-added", "50", "--toy-removed", "-1"], "after the replay ends"),
+    (["--noise-ticks", "inf"], "not a finite number"),
+    (["--seed", "-1"], "'--seed'"),
+])
+def test_experiment_misuse_exits_2_and_leaves_nothing(tmp_path, capsys, argv, match):
+    out = tmp_path / "never"
+    code = main(["experiment", "paper", "--out", str(out), "--no-plots", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and match in " ".join(err.replace("│", " ").split()), err
+    assert "Traceback" not in err and not out.exists()
+
+
+def test_experiment_refuses_to_replace_earlier_results_without_force(tmp_path, capsys, paper_run):
+    out = paper_run[0]
+    before = (out / "metrics.json").read_bytes()
+    code = main(["experiment", "paper", "--out", str(out), "--no-plots", "--controllers", "pd"])
+    assert code == 2 and "already exists; pass --force" in capsys.readouterr().err
+    assert (out / "metrics.json").read_bytes() == before
+    # the bound report is in metrics.json: in the paper's run the estimate overshoots to its upper
+    # bound for a moment after the toy arrives (found by this report), and leaves it again
+    bound = paper_run[1]["controllers"]["adaptive"]["gamma_hat_at_bound"]
+    assert bound["lower_s"] == 0.0 and bound["at_end"] is None
+    if bound["upper_s"] > 0:
+        assert bound["first_s"] > 1.5 and "upper bound 1" in bound["message"]
+    else:
+        assert bound["message"] is None
+
+
+def test_no_quantize_changes_what_the_controllers_read(tmp_path):
+    from falconlfd.sim import SimConfig
+
+    base = dict(seed=1, controllers=("computed_torque",), reach_duration=1.0, toy_removed=None,
+                toy_added=0.5)
+    q = run_experiment(Scenario(**base), None, figures=False)
+    exact = run_experiment(Scenario(**base, sim=SimConfig(quantize=False, exact_angles=True)), None,
+                           figures=False)
+    mq = q.runs["computed_torque"].metrics["rms_position_error_measured_m"]
+    me = exact.runs["computed_torque"].metrics["rms_position_error_measured_m"]
+    assert mq != me
+    assert main(["experiment", "paper", "--out", str(tmp_path), "--no-plots", "--no-quantize",
+                 "--controllers", "pd", "--seed", "1"]) == 0
+    s = json.loads((tmp_path / "metrics.json").read_text())["scenario"]["sim"]
+    assert s["quantize"] is False and s["exact_angles"] is True
+
+
+def test_time_at_bounds():
+    from falconlfd.loop.runlog import bound_message, time_at_bounds
+
+    g = np.r_[np.linspace(0.5, 1.0, 50), np.ones(100)]
+    b = time_at_bounds(g, 0.001)
+    assert b["upper_s"] == pytest.approx(0.101) and b["lower_s"] == 0.0 and b["at_end"] == "upper"
+    msg = bound_message(b)
+    assert "upper bound 1" in msg and "ends there: the payload may be heavier" in msg
+    assert bound_message(time_at_bounds(np.full(5, 0.5), 0.001)) is None
+    assert time_at_bounds(np.full(5, np.nan), 0.001)["at_end"] is None

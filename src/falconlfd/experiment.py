@@ -89,9 +89,11 @@ class Scenario:
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in REPLAY_CONTROLLERS]
-        if bad or not self.controllers:
+        if bad or not self.controllers or len(set(self.controllers)) != len(self.controllers):
             raise InputError(f"controllers must be a non-empty selection of {', '.join(REPLAY_CONTROLLERS)}, "
-                             f"got {', '.join(self.controllers) or 'none'}")
+                             f"each once, got {', '.join(self.controllers) or 'none'}")
+        if not (math.isfinite(self.Lambda) and self.Lambda > 0):
+            raise InputError(f"Lambda must be a positive rate (1/s), got {self.Lambda!r}")
         if not (self.toy_grams >= 0 and math.isfinite(self.toy_grams)):
             raise InputError(f"toy mass must be a non-negative number of grams, got {self.toy_grams!r}")
         if self.toy_grams / GRAMS_PER_MASS_UNIT + PAPER_PARAMETERS.m > self.m_bar:
@@ -237,6 +239,11 @@ def _metrics(name: str, log, scenario: Scenario, m_true_base: float) -> dict[str
         out["mass_error_end_of_phase"] = phase_err
         out["mass_phases"] = ["before toy", "with toy", "after toy"][: len(phase_err)]
         out["gamma_hat_final"] = float(np.asarray(log.gamma_hat)[-1])
+        from .loop.runlog import bound_message, time_at_bounds
+
+        bound = time_at_bounds(np.asarray(log.gamma_hat)[k0:], log.dt, t=t)
+        bound["message"] = bound_message(bound)
+        out["gamma_hat_at_bound"] = bound
         out["gamma_true_final"] = float(m_true[-1] / scenario.m_bar)
     return out
 
@@ -267,11 +274,15 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
         out = pathlib.Path(out)
         if out.exists() and not out.is_dir():
             raise InputError(f"output {out} exists and is not a directory")
-        out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     demo, truth, traj = _demonstrate(scenario)
     timings["demonstration_and_fit"] = time.perf_counter() - t0
+    run_end = float(traj.duration) + scenario.settle
+    for what, t_toy in (("added", scenario.toy_added), ("removed", scenario.toy_removed)):
+        if t_toy is not None and t_toy > run_end:
+            raise InputError(f"the toy is {what} at {t_toy:g} s, after the replay ends ({run_end:.3f} s of "
+                             "trajectory and settling)")
     runs: dict[str, ControllerRun] = {}
     t_sim = time.perf_counter()
     n_total = len(scenario.controllers)
@@ -298,6 +309,7 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
     if progress is not None:
         progress("replay", 1.0)
     if out is not None:
+        out.mkdir(parents=True, exist_ok=True)  # only now: a run refused earlier leaves nothing behind
         _write(result, out, figures)
     timings["total"] = time.perf_counter() - t0
     if out is not None:
@@ -364,10 +376,24 @@ def summary_rows(result: ExperimentResult) -> list[list[str]]:
 
 
 def controllers_from_text(text: str) -> tuple[str, ...]:
+    """The controllers of ``--controllers``: each known, each once."""
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     bad = [n for n in names if n not in REPLAY_CONTROLLERS]
     if bad or not names:
         raise InputError(f"--controllers {text!r}: expected a comma-separated selection of "
                          f"{', '.join(REPLAY_CONTROLLERS)}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(f"--controllers {text!r} names {', '.join(twice)} more than once; give each "
+                         "controller once")
     return names
+
+
+def output_names(controllers, figures: bool) -> list[str]:
+    """The files :func:`run_experiment` writes into its directory."""
+    from .figures import PAPER_FIGURES
+
+    names = ["metrics.json", "timings.json", "demonstration.h5", "trajectory.h5"]
+    names += [f"run_{c}.h5" for c in controllers]
+    return names + (list(PAPER_FIGURES) if figures else [])
 

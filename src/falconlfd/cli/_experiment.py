@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from . import app
+from ._common import Force, bounded, check_output_dir
 
 experiment_app = typer.Typer(help="Reproduce the paper's experiments in the simulator.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
@@ -17,40 +18,56 @@ app.add_typer(experiment_app, name="experiment")
 def paper(
     out: Annotated[pathlib.Path, typer.Option("--out", "-o", help="Output directory.")]
     = pathlib.Path("out/paper"),
-    toy_grams: Annotated[float, typer.Option(help="Toy mass (g).", min=0.0)] = 40.0,
-    toy_added: Annotated[float, typer.Option(help="When the toy is added (s of replay).", min=0.0)] = 1.5,
-    toy_removed: Annotated[float, typer.Option(help="When the toy is removed (s); negative: never.")] = 5.0,
-    controllers: Annotated[str, typer.Option(help="Comma-separated: adaptive, computed_torque, pd.")]
+    toy_grams: Annotated[float, typer.Option(help="Toy mass (g) [0 to 400 g, and within m_bar].",
+                                             callback=bounded(0.0, 400.0, "g"))] = 40.0,
+    toy_added: Annotated[float, typer.Option(help="When the toy is added (s of replay, within the run).",
+                                             callback=bounded(0.0, 60.0, "s"))] = 1.5,
+    toy_removed: Annotated[float, typer.Option(help="When the toy is removed (s, after it is added, within "
+                                               "the run); negative: never.",
+                                               callback=bounded(None, 60.0, "s"))] = 5.0,
+    controllers: Annotated[str, typer.Option(help="Comma-separated, each once: adaptive, computed_torque, "
+                                             "pd.")]
     = "adaptive,computed_torque,pd",
-    lambda_: Annotated[float | None, typer.Option("--lambda", help="Lambda of the sliding variable (1/s).",
-                                                  min=0.0)] = None,
+    lambda_: Annotated[float | None, typer.Option("--lambda", help="Lambda of the sliding variable (1/s) "
+                                                  "[above 0, at most 1000 1/s].",
+                                                  callback=bounded(0.0, 1000.0, "1/s", lo_open=True))]
+    = None,
     law: Annotated[str, typer.Option(help="Update law: consistent, or paper (eq. 14).")]
     = "consistent",
-    quantize: Annotated[bool, typer.Option(help="Quantise encoder readings to ticks.")] = True,
+    quantize: Annotated[bool, typer.Option(
+        help="The controllers read encoder ticks (quantised, as on the Falcon); --no-quantize: they read "
+             "the exact joint angles (an ideal position sensor).")] = True,
     friction: Annotated[str, typer.Option(help="Plant friction: stick, smooth or none.")] = "stick",
     integer_torque: Annotated[bool, typer.Option(help="Round and clamp torques like the firmware.")] = True,
-    noise_ticks: Annotated[float, typer.Option(help="Encoder noise (ticks, std).", min=0.0)] = 0.0,
-    latency: Annotated[int, typer.Option(help="Sensor latency (control periods).", min=0)] = 0,
-    mismatch: Annotated[float, typer.Option(help="Plant parameter mismatch (fraction, e.g. 0.1).", min=0.0,
-                                            max=0.9)] = 0.0,
-    seed: Annotated[int, typer.Option(help="Seed: the same seed gives the same metrics.json.")] = 0,
+    noise_ticks: Annotated[float, typer.Option(help="Encoder noise (ticks, std) [0 to 100 ticks].",
+                                               callback=bounded(0.0, 100.0, "ticks"))] = 0.0,
+    latency: Annotated[int, typer.Option(help="Sensor latency (control periods) [0 to 100].", min=0,
+                                         max=100)] = 0,
+    mismatch: Annotated[float, typer.Option(help="Plant parameter mismatch (fraction, e.g. 0.1) [0 to 0.9].",
+                                            callback=bounded(0.0, 0.9))] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed: the same seed gives the same metrics.json "
+                                      f"[0 to {2**32 - 1}].", min=0, max=2**32 - 1)] = 0,
     plots: Annotated[bool, typer.Option(help="Draw the four figures.")] = True,
+    force: Force = False,
 ) -> None:
     """Demonstrate, fit, and replay with each controller while a toy is added and removed."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from ..experiment import Scenario, controllers_from_text, run_experiment, summary_rows
+    from ..experiment import Scenario, controllers_from_text, output_names, run_experiment, summary_rows
     from ..sim import SimConfig
 
     names = controllers_from_text(controllers)
+    check_output_dir("--out", out, force=force, files=output_names(names, plots))
     if law not in ("consistent", "paper"):
         raise typer.BadParameter(f"expected 'consistent' or 'paper', got {law!r}", param_hint="--law")
     if friction not in ("stick", "smooth", "none"):
         raise typer.BadParameter(f"expected stick, smooth or none, got {friction!r}", param_hint="--friction")
-    sim = SimConfig(quantize=quantize, friction=friction, noise_ticks=noise_ticks, latency=latency,
-                    mismatch=mismatch, integer_torque=integer_torque)
+    # the simulator always reports integer ticks; without quantisation the controllers get the
+    # exact angles beside them (SimConfig.quantize alone changes nothing)
+    sim = SimConfig(quantize=quantize, exact_angles=not quantize, friction=friction, noise_ticks=noise_ticks,
+                    latency=latency, mismatch=mismatch, integer_torque=integer_torque)
     extra = {} if lambda_ is None else {"Lambda": lambda_}
     scenario = Scenario(toy_grams=toy_grams, toy_added=toy_added,
                         toy_removed=None if toy_removed < 0 else toy_removed, controllers=names, law=law,
@@ -69,6 +86,10 @@ def paper(
     for row in summary_rows(result):
         table.add_row(*row)
     con.print(table)
+    for name, run in result.runs.items():
+        bound = run.metrics.get("gamma_hat_at_bound")
+        if bound and bound.get("message"):
+            con.print(f"note: {name}: {bound['message']}")
     t = result.timings
     con.print(f"simulated {t['simulated_time_per_controller']:.2f} s x {len(names)} controllers in "
               f"{t['simulations']:.2f} s wall; whole run {t['total']:.2f} s")

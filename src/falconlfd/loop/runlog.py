@@ -284,11 +284,12 @@ GAMMA_RANGE = (0.0, 1.0)
 
 
 def time_at_bounds(values, dt: float, lo: float = GAMMA_RANGE[0], hi: float = GAMMA_RANGE[1],
-                   tol: float = 1e-9) -> dict[str, float | bool | None]:
+                   tol: float = 1e-9, t=None) -> dict[str, float | bool | None]:
     """How long an estimate sat at each bound of its range: ``lower_s``, ``upper_s`` (s),
     ``at_end`` (``"lower"``, ``"upper"`` or None: the bound it holds on the last row), and
-    ``first_s`` (seconds from the first row to the first row at a bound, None if never).
-    NaN rows (a controller without that estimate) count as neither."""
+    ``first_s`` (the time ``t`` of the first row at a bound, or seconds from the first row
+    without ``t``; None if never). NaN rows (a controller without that estimate) count as
+    neither."""
     v = np.asarray(values, dtype=float)
     low = v <= lo + tol
     up = v >= hi - tol
@@ -296,7 +297,10 @@ def time_at_bounds(values, dt: float, lo: float = GAMMA_RANGE[0], hi: float = GA
     end = None
     if v.size and np.isfinite(v[-1]):
         end = "lower" if low[-1] else "upper" if up[-1] else None
-    first = float(np.argmax(anyb) * dt) if anyb.any() else None
+    first = None
+    if anyb.any():
+        i = int(np.argmax(anyb))
+        first = float(np.asarray(t)[i]) if t is not None else float(i * dt)
     return {"lower_s": float(low.sum() * dt), "upper_s": float(up.sum() * dt), "at_end": end,
             "first_s": first}
 
@@ -308,9 +312,14 @@ def bound_message(info: dict, name: str = "gamma_hat", lo: float = GAMMA_RANGE[0
         return None
     parts = []
     if info["upper_s"]:
-        parts.append(f"at its upper bound {hi:g} for {info['upper_s']:.3f} s (the payload may be heavier "
-                     "than m_bar allows)")
+        parts.append(f"at its upper bound {hi:g} for {info['upper_s']:.3f} s")
     if info["lower_s"]:
         parts.append(f"at its lower bound {lo:g} for {info['lower_s']:.3f} s")
-    end = f"; it ends at the {info['at_end']} bound" if info["at_end"] else ""
-    return f"{name} was pinned " + " and ".join(parts) + end
+    first = f" (first at t = {info['first_s']:.3f} s)" if info.get("first_s") is not None else ""
+    if info["at_end"] == "upper":
+        end = "; it ends there: the payload may be heavier than m_bar allows"
+    elif info["at_end"] == "lower":
+        end = "; it ends there: the effector may be lighter than the model's mass"
+    else:
+        end = "; it left the bound again (the estimate was cut off while it adapted)"
+    return f"{name} was pinned " + " and ".join(parts) + first + end

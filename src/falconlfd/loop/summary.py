@@ -37,7 +37,7 @@ def payload_bounds(log: RunLog) -> dict | None:
     fin = g[np.isfinite(g)]
     if not fin.size or np.ptp(fin) == 0.0:
         return None
-    return time_at_bounds(g, log.dt)
+    return time_at_bounds(g, log.dt, t=np.asarray(log.t)[: log.n])
 
 
 def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
