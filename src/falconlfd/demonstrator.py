@@ -34,6 +34,7 @@ import numpy as np
 from .demonstration import Demonstration
 from .errors import InputError
 from .kinematics import angles_to_ticks, inverse_kinematics
+from .trajectory import minimum_jerk_profile
 
 __all__ = ["MinimumJerkReach", "Truth", "scripted_demonstration", "TREMOR_COMPONENTS"]
 
@@ -123,22 +124,13 @@ class MinimumJerkReach:
     def _profile(self, t: np.ndarray, nu: int) -> np.ndarray:
         T = self.duration
         tau = np.clip((t - self.t_start) / T, 0.0, 1.0)
-        if nu == 0:
-            return tau ** 3 * (10.0 + tau * (-15.0 + 6.0 * tau))
-        if nu == 1:
-            return 30.0 * tau ** 2 * (1.0 - tau) ** 2 / T
-        return 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
+        return minimum_jerk_profile(tau, T)[nu]
 
     def _scalar(self, t: float, nu: int) -> np.ndarray:
         T = self.duration
         tau = (t - self.t_start) / T
         tau = 0.0 if tau < 0.0 else (1.0 if tau > 1.0 else tau)
-        if nu == 0:
-            s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
-        elif nu == 1:
-            s = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T
-        else:
-            s = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
+        s = minimum_jerk_profile(tau, T)[nu]
         out = [0.0, 0.0, 0.0]
         sin, cos = math.sin, math.cos
         for i in range(3):

@@ -55,6 +55,7 @@ from .kinematics import (
     jacobian_derivative,
     ticks_to_angles,
 )
+from .trajectory import minimum_jerk_profile
 
 __all__ = [
     "IdentificationError",
@@ -177,10 +178,8 @@ class Excitation:
         t = np.asarray(t, dtype=float)
         s = np.clip(np.minimum(t, T - t) / r, 0.0, 1.0)
         sgn = np.where(t < T / 2, 1.0, -1.0)
-        w = s ** 3 * (10 - 15 * s + 6 * s * s)
-        wd = np.where((s > 0) & (s < 1), 30 * s ** 2 * (1 - s) ** 2 / r, 0.0) * sgn
-        wdd = np.where((s > 0) & (s < 1), 60 * s * (1 - s) * (1 - 2 * s) / r ** 2, 0.0)
-        return w, wd, wdd
+        w, wd, wdd = minimum_jerk_profile(s, r)  # both derivatives vanish where s is clipped
+        return w, wd * sgn, wdd
 
     def sample(self, t):
         """Reference at times ``t`` (N,): arrays (N, 3) of position, velocity, acceleration."""
