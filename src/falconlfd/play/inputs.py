@@ -397,8 +397,9 @@ class EvdevDecoder:
         return out
 
 
-def list_evdev(root: str = "/sys/class/input") -> list[tuple[str, str, set[int]]]:
-    """``(device path, name, key codes)`` of every evdev device the kernel lists."""
+def list_evdev(root: str = "/sys/class/input", dev: str = "/dev/input") -> list[tuple[str, str, set[int]]]:
+    """``(device path, name, key codes)`` of every evdev device the kernel lists (``root``
+    the sysfs class directory, ``dev`` where the device nodes are)."""
     out = []
     base = pathlib.Path(root)
     if not base.is_dir():
@@ -416,14 +417,15 @@ def list_evdev(root: str = "/sys/class/input") -> list[tuple[str, str, set[int]]
                 for b in range(64):
                     if v >> b & 1:
                         keys.add(64 * i + b)
-        out.append((f"/dev/input/{ev.name}", name, keys))
+        out.append((f"{dev}/{ev.name}", name, keys))
     return out
 
 
-def find_evdev(spec: str, *, joystick: bool = False, root: str = "/sys/class/input") -> tuple[str, str]:
+def find_evdev(spec: str, *, joystick: bool = False, root: str = "/sys/class/input",
+               dev: str = "/dev/input") -> tuple[str, str]:
     """``(path, name)`` of the device at path ``spec`` or whose name contains ``spec``; with
     ``joystick``, ``spec`` is the index among devices that have joystick buttons."""
-    devices = list_evdev(root)
+    devices = list_evdev(root, dev)
     if joystick:
         joys = [d for d in devices if d[2] & set(_JOY_BUTTONS)]
         n = int(spec or 0)
@@ -463,9 +465,9 @@ class EvdevInput(_Threaded):
     """
 
     def __init__(self, spec: str, keymap: dict[int, int | str] | None = None, *, joystick: bool = False,
-                 grab: bool = False, root: str = "/sys/class/input") -> None:
+                 grab: bool = False, root: str = "/sys/class/input", dev: str = "/dev/input") -> None:
         super().__init__()
-        self.path, self.name = find_evdev(spec, joystick=joystick, root=root)
+        self.path, self.name = find_evdev(spec, joystick=joystick, root=root, dev=dev)
         self.source = f"{'joystick' if joystick else 'evdev'}:{self.path}"
         self.grab = grab
         self.decoder = EvdevDecoder(keymap, self.source)

@@ -90,16 +90,26 @@ class Mode:
 
 
 class Momentary(Mode):
+    """Hold to run: motion goes on while any switch is held (several switches may share it)."""
+
     name = "momentary"
+
+    def __init__(self, n_items: int) -> None:
+        super().__init__(n_items)
+        self.held: set[int] = set()
 
     def event(self, ev, status, t):
         if ev.kind == "press":
+            self.held.add(ev.switch)
             if status == "ready":
                 return [Command("start", self.item, f"press of switch {ev.switch}")], "start"
             if status == "paused":
                 return [Command("resume", cause=f"press of switch {ev.switch}")], "resume"
             return [], self._busy(status)
         if ev.kind == "release":
+            self.held.discard(ev.switch)
+            if self.held:
+                return [], f"ignored: switch {min(self.held)} still held"
             if status == "moving":
                 return [Command("pause", cause=f"release of switch {ev.switch}")], "pause"
             return [], f"ignored: {status}"

@@ -64,7 +64,7 @@ from .events import InputEvent
 from .filters import FilterBank, FilterSettings
 from .modes import MODES, make_mode
 
-__all__ = ["PlaySession", "Subscription", "DEVICES", "load_items"]
+__all__ = ["PlaySession", "Subscription", "DEVICES", "load_items", "RealTime"]
 
 DEVICES = ("sim", "emulated", "usb", "mujoco")
 
@@ -140,7 +140,7 @@ class _Toy:
         return f"toy of the running task ({self.mass:.0f} mass units)"
 
 
-class _RealTime:
+class RealTime:
     """A simulated plant that the loop paces in wall-clock time (a person can drive it)."""
 
     realtime = True
@@ -170,12 +170,12 @@ def _open_plant(kind: str, *, realtime: bool, seed: int, toy: _Toy, serial=None,
         from ..mujoco_plant import MujocoFalcon
 
         p = MujocoFalcon(payload=toy, seed=seed)
-        return (_RealTime(p) if realtime else p), True
+        return (RealTime(p) if realtime else p), True
     from ..sim import FalconSimulator
 
     sim = FalconSimulator(payload=toy, seed=seed)
     if kind == "sim":
-        return (_RealTime(sim) if realtime else sim), True
+        return (RealTime(sim) if realtime else sim), True
     if kind == "emulated":
         from ..device import emulated_falcon
 
@@ -361,19 +361,27 @@ class PlaySession:
             self._toy.mass = (item.toy_grams or 0.0) / GRAMS_PER_MASS_UNIT
 
     def _loop(self) -> None:
-        from ..loop import run_program
+        from ..loop import SPIN, run_program
         from ..safety import SafePlant, SafetyLimits
 
         eng = self.engine
         plant = self._plant
         safe = self._safety
         if safe is None:
-            safe = SafePlant(plant, SafetyLimits(heartbeat=self.device == "usb"))
+            # the watchdog guards the real Falcon against a stuck loop; a simulated plant paced by
+            # a shared machine's scheduler would trip it for nothing
+            real = self.device == "usb"
+            safe = SafePlant(plant, SafetyLimits(heartbeat=real, watchdog=0.005 if real else None))
         elif isinstance(safe, SafetyLimits):
             safe = SafePlant(plant, safe)
         self.clock.start(time.monotonic())
         try:
-            self.loop_meta = run_program(safe, self._controller, eng, safety=safe)
+            # a simulated plant paced in real time sleeps to each deadline (no busy wait: the
+            # simulation does not need sub-millisecond phase, the machine's other work does)
+            simulated = self.device != "usb"
+            self.loop_meta = run_program(safe, self._controller, eng, safety=safe,
+                                         spin=0.0 if simulated else SPIN,
+                                         realtime_priority=None if simulated else 10)
         except BaseException as exc:
             self.error = exc
             self.loop_meta = getattr(exc, "run_meta", {})
