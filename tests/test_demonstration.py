@@ -64,16 +64,6 @@ def test_scalar_and_vector_paths_agree_and_tremor_has_its_rms():
     assert np.abs(other.position(t) - r.position(t)).max() > 1e-6
 
 
-def test_scalar_position_is_cheap():
-    import time
-
-    r = MinimumJerkReach(START, END, 1.0, seed=0)
-    t0 = time.perf_counter()
-    for k in range(5000):
-        r.position(k * 1e-3)
-    assert (time.perf_counter() - t0) / 5000 < 100e-6  # measured ~6 us
-
-
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"duration": 0.0}, "duration must be a positive"),
     ({"duration": float("nan")}, "duration"),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from falconlfd.clock import FakeClock
 from falconlfd.device import (
     DeviceDisconnectedError,
     FalconDevice,
@@ -135,10 +136,14 @@ def test_corrupted_echo_is_retried_then_fails():
     dev.link.inject("corrupt_echo", n=1)
     dev.reset()  # one bad echo: the second attempt succeeds
     assert dev.link.mode == "firmware"
+    assert dev.link.reopens == 1  # the link was closed and reopened between the two loads
     dev = emulated_falcon(seed=0)
-    dev.link.inject("corrupt_echo", n=10)
-    with pytest.raises(FirmwareUploadError, match="echo mismatch"):
+    dev.link.inject("corrupt_echo", n=1000)
+    with pytest.raises(FirmwareUploadError, match="echo mismatch") as exc:
         dev.reset()
+    # libnifalcon's tools: up to 10 whole loads, closing and reopening between them
+    assert dev.link.reopens == 9
+    assert any("10 whole firmware loads" in note for note in exc.value.__notes__)
 
 
 def test_guided_homing_with_leds():
@@ -150,9 +155,41 @@ def test_guided_homing_with_leds():
     infos = [c.info for c in dev.link.commands]
     homing = [i for i in infos if i & P.HOMING_MODE]
     assert homing, "homing mode was never requested"
-    leds = [i & P.LED_MASK for i in homing]
+    leds = [i & P.LED_MASK for i in homing if i & P.LED_MASK]
     assert leds[0] == P.LED_RED and P.LED_BLUE in leds  # red: none homed; blue: some
-    assert infos[-1] & P.LED_MASK == P.LED_GREEN and not infos[-1] & P.HOMING_MODE
+    # libnifalcon's rule, the default: the homing-mode bit stays set in every packet
+    assert all(i & P.HOMING_MODE for i in infos)
+    assert infos[-1] & P.LED_MASK == P.LED_GREEN
+    assert dev.step(np.zeros(3)).homed
+
+
+def test_homing_bit_only_while_homing_is_an_option():
+    # Novint's driver clears the bit after homing. A firmware that reports the homed flags
+    # only under the bit (libnifalcon's notes) then reads un-homed: the driver keeps its
+    # own record that homing finished, so the readings stay homed
+    for model in ("libnifalcon", "latched"):
+        dev = emulated_falcon(seed=0, homing_bit="while_homing", link_options={"homing_model": model})
+        r = dev.reset()
+        infos = [c.info for c in dev.link.commands]
+        assert any(i & P.HOMING_MODE for i in infos)
+        assert not infos[-1] & P.HOMING_MODE
+        assert r.homed and dev.step(np.zeros(3)).homed
+        status = P.decode_status(bytes(dev.link._out)) if dev.link._out else None
+        assert status is None  # every reply was read
+    with pytest.raises(ValueError, match="homing_bit"):
+        emulated_falcon(seed=0, homing_bit="never")
+
+
+def test_emulated_firmware_models_of_the_homing_bit():
+    # libnifalcon model: homed flags only in replies to packets with the bit; latched: always
+    for model, flags_without_bit in (("libnifalcon", 0), ("latched", P.HOMED_ALL)):
+        link = EmulatedFalconLink(FalconSimulator(seed=0), firmware_loaded=True, homed=True,
+                                  homing_model=model)
+        link.set_baudrate(P.NORMAL_BAUD)
+        link.write(P.encode_command((0, 0, 0), P.HOMING_MODE))
+        assert P.decode_status(link.read(16, 0.0))[3] & P.HOMED_ALL == P.HOMED_ALL
+        link.write(P.encode_command((0, 0, 0), 0))
+        assert P.decode_status(link.read(16, 0.0))[3] & P.HOMED_ALL == flags_without_bit
 
 
 def test_homing_required_or_skipped_or_timed_out():
@@ -262,13 +299,29 @@ def _guarded(fn, limit=5000):
 
 def test_garbage_stream_cannot_hang_an_exchange():
     # a link that streams bytes which never form a packet used to keep _read_packet reading
-    # forever (inside the safety layer's lock, with the last torque applied)
-    dev = _ready()
+    # forever (inside the safety layer's lock, with the last torque applied); then it was
+    # bounded in time only, so the number of reads depended on the machine's speed. Now an
+    # attempt is bounded in bytes: on a clock that never moves, the count of reads is exact.
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock)
+    dev.reset()
     dev.step(np.array([300.0, 300.0, 300.0]))
-    dev.link.read = _guarded(lambda n, timeout: b"\x00" * n)
+    reads = []
+
+    def garbage(n, timeout):
+        reads.append(n)
+        return b"\x00" * n
+
+    dev.link.read = _guarded(garbage)
+    t_before = clock.now()
     with pytest.raises(LinkStalledError, match="zero torque was sent"):
         dev.step(np.array([300.0, 300.0, 300.0]))
     assert dev.link.commands[-1].zero
+    assert clock.now() == t_before  # no time passed: the bound is the bytes, not a deadline
+    # attempt a (1-based) owes a replies: it reads (a + junk_packets) packets' worth of bytes
+    budget = sum((a + dev.junk_packets) * P.PACKET_SIZE for a in range(1, dev.retries + 2))
+    assert sum(reads) == budget
+    assert len(reads) <= budget // P.PACKET_SIZE
 
 
 def test_packet_flood_after_a_resend_cannot_hang_an_exchange():
@@ -290,10 +343,11 @@ def test_packet_flood_after_a_resend_cannot_hang_an_exchange():
         return out
 
     link.inject("drop", n=1)
-    link.read = _guarded(read)
+    link.read = _guarded(read, limit=20)  # a handful of reads, whatever the flood
     r = dev.step(np.array([5.0, 5.0, 5.0]))
     assert r.ticks == (1, 2, 3)
-    assert dev.stats.missed == 1 and dev.stats.stale <= 1
+    # the two replies owed after the re-send, and the one packet the host held already
+    assert dev.stats.missed == 1 and dev.stats.stale == 2
 
 
 def test_usb_error_in_an_exchange_sends_zero():

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from falconlfd import kinematics as kin
+from falconlfd.clock import FakeClock
 from falconlfd.control import make_controller
 from falconlfd.device import emulated_falcon, scripted_session
 from falconlfd.errors import InputError
@@ -95,7 +96,10 @@ def test_replay_log_and_time_axis():
     assert np.all(np.isfinite(log.gamma_hat))
     assert log.meta["stop_reason"] == "completed"
     st = log.period_stats()
-    assert st["missed"] == 0 and st["cycles"] == log.n and np.isfinite(st["period_p99"])
+    assert st["cycles"] == log.n and np.isfinite(st["period_p99"])
+    # virtual time has no schedule: no deadline figures rather than a vacuous 0
+    assert np.isnan(st["missed"]) and np.isnan(log.late).all()
+    np.testing.assert_array_equal(log.slot, np.arange(log.n))
 
 
 def test_replay_without_approach_starts_on_the_trajectory():
@@ -180,17 +184,63 @@ def test_log_file_round_trip(tmp_path):
         RunLog.load(bad)
 
 
-def test_short_real_time_run():
+def test_short_real_time_run_holds_its_schedule():
+    # on the machine's clock, whatever its load: no cycle starts before its deadline, the
+    # schedule's slots account for every cycle, and the figures agree with the log's rows
     dev = emulated_falcon(seed=0, homed=True, realtime=True)
     was = gc.isenabled()
     log = run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.15))
     assert gc.isenabled() == was
     assert log.realtime and log.meta["gc_disabled"]
+    n = log.n
+    assert n == 151 and log.meta["stop_reason"] == "completed"
     assert np.all(np.diff(log.wall) > 0)
+    assert np.all(log.late >= 0)  # never early
+    assert np.all(log.wall >= log.slot * log.dt - 1e-9)  # cycle in slot j starts at t0 + j dt or later
+    np.testing.assert_allclose(log.wall - log.late, log.slot * log.dt, atol=1e-9)
+    assert np.all(np.diff(log.slot) >= 1)
     st = log.period_stats()
-    for key in ("period_p50", "period_p99", "period_max", "error_p99", "error_max", "missed"):
-        assert np.isfinite(st[key]), key
+    skipped = int(log.slot[-1]) + 1 - n
+    assert st["skipped"] == skipped and st["slots"] == n + skipped
+    assert st["missed"] == np.count_nonzero(log.late > 0.5 * log.dt) + skipped
+    np.testing.assert_allclose(st["period_max"], np.max(np.diff(log.wall)), rtol=1e-12)
     assert dev.link.commands[-1].zero
+
+
+def test_real_time_run_on_a_fake_clock_is_exact():
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock)
+    log = run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.15), clock=clock)
+    assert log.n == 151
+    np.testing.assert_allclose(log.period[1:], 0.001, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(log.late, 0.0)
+    st = log.period_stats()
+    assert st["missed"] == 0 and st["skipped"] == 0 and st["error_max"] < 1e-12
+    # the plant's clock is the loop's: its reading times are the schedule's
+    np.testing.assert_allclose(np.diff(log.plant_t), 0.001, atol=1e-12)
+
+
+def test_missed_deadlines_are_counted_from_the_schedule():
+    # a cycle late by 0.7 periods misses its deadline; a stall of 7.5 periods makes the
+    # pacer re-anchor, skipping the slots passed: each of them is a missed deadline too
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock)
+
+    def stalls(log, k):
+        if k == 20:
+            clock.advance(0.0017)  # cycle 21 starts 0.7 ms late (no re-anchor: within 3 periods)
+        if k == 60:
+            clock.advance(0.0085)  # cycle 61 starts 7.5 periods after its deadline's slot
+
+    log = run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.15), on_cycle=stalls, clock=clock)
+    st = log.period_stats()
+    assert log.late[21] == pytest.approx(0.0007, abs=1e-12)
+    # cycle 61 was due at slot 61 (t = 61 ms) and started at 69.5 ms: it takes slot 68
+    assert log.slot[61] == 68 and log.late[61] == pytest.approx(0.0005, abs=1e-12)
+    assert st["skipped"] == 7
+    assert st["missed"] == 1 + 7  # cycle 21, and the seven skipped slots (cycle 61 is 0.5 dt late: on time)
+    assert log.n == 151 and st["slots"] == 158
+    assert st["missed_per_10k"] == pytest.approx(1e4 * 8 / 158)
 
 
 # ---- record ------------------------------------------------------------------------------
@@ -334,9 +384,16 @@ def test_too_short_approach_is_lengthened():
 def test_loop_stops_the_heartbeat_of_the_safety_wrapper_it_made():
     from falconlfd.safety import SafetyLimits
 
-    dev = emulated_falcon(seed=0, homed=True, realtime=True)
-    run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.1),
-               safety=SafetyLimits(heartbeat=True))
+    # on a fake clock: a loaded machine cannot make the 5 ms watchdog trip mid-run
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock)
+    seen = []
+    log = run_replay(dev, make_controller("adaptive"), line(HOME, B, T=0.1),
+                     safety=SafetyLimits(heartbeat=True), clock=clock,
+                     on_cycle=lambda lg, k: seen.append(
+                         [t.name for t in threading.enumerate() if t.name == "falconlfd-heartbeat"]))
+    assert log.meta["stop_reason"] == "completed"
+    assert seen[5] == ["falconlfd-heartbeat"]  # it ran during the replay
     assert not [t for t in threading.enumerate() if t.name == "falconlfd-heartbeat"]
 
 

@@ -3,11 +3,10 @@ command on the wire is zero torque."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
+from falconlfd.clock import FakeClock
 from falconlfd.control import make_controller
 from falconlfd.device import DeviceDisconnectedError, LinkStalledError, emulated_falcon
 from falconlfd.errors import InputError
@@ -133,7 +132,7 @@ def test_controller_exception():
 
 
 def test_watchdog_with_a_fake_clock():
-    dev = device(realtime=True)
+    dev = device(realtime=True, clock=FakeClock())
     now = [0.0]
     safe = SafePlant(dev, SafetyLimits(watchdog=0.005), clock=lambda: now[0])
     safe.reset()
@@ -147,32 +146,51 @@ def test_watchdog_with_a_fake_clock():
 
 
 def test_watchdog_in_a_real_time_loop():
-    dev = device(realtime=True)
+    # a stall of 30 ms after cycle 40 (on a fake clock: exact on any machine, loaded or not)
+    clock = FakeClock()
+    dev = device(realtime=True, clock=clock)
 
     def stall(log, k):
         if k == 40:
-            time.sleep(0.03)
+            clock.advance(0.03)
 
-    with pytest.raises(SafetyStop) as exc:
+    with pytest.raises(SafetyStop, match=r"\(watchdog\).*30\.0 ms") as exc:
         run_replay(dev, Constant([150.0, 150.0, 150.0]), line(HOME, HOME, T=0.3),
-                   safety=SafetyLimits(watchdog=0.01), on_cycle=stall)
+                   safety=SafetyLimits(watchdog=0.01), on_cycle=stall, clock=clock)
     assert exc.value.trigger == "watchdog"
     assert exc.value.run_log.n == 41
     assert_zero_after_stop(dev.link)
 
 
 def test_heartbeat_stops_a_loop_that_hangs():
-    dev = device(realtime=True)
-    safe = SafePlant(dev, SafetyLimits(watchdog=0.005, heartbeat=True))
+    clock = FakeClock()
+    dev = device(realtime=True, clock=clock)
+    safe = SafePlant(dev, SafetyLimits(watchdog=0.005, heartbeat=True), clock=clock)
     safe.reset()
     for _ in range(5):
+        clock.advance(0.001)
         safe.step(np.array([200.0, 200.0, 200.0]))
-    time.sleep(0.1)  # the loop "hangs": no step for 100 ms
-    assert safe.latched is not None and safe.latched.trigger == "watchdog"
+    clock.advance(0.009)  # no step for 9 ms: under the heartbeat's 10 ms
+    assert not _latched_within(safe, 0.2)
+    clock.advance(0.002)  # the loop "hangs": no step for 11 ms
+    assert _latched_within(safe, 30.0)  # the thread looks every 2.5 ms; 30 s of slack for a loaded machine
+    assert safe.latched.trigger == "watchdog"
     assert_zero_after_stop(dev.link, max_tail=1)
     with pytest.raises(SafetyStop, match="latched"):
         safe.step(np.zeros(3))
     safe.close()
+
+
+def _latched_within(safe, seconds):
+    """Whether the heartbeat thread latched a stop within ``seconds`` of real time."""
+    import time
+
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        if safe.latched is not None:
+            return True
+        time.sleep(0.001)
+    return safe.latched is not None
 
 
 def test_keyboard_interrupt_writes_zero():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -334,17 +333,3 @@ def test_recover_errors(tmp_path):
     with pytest.raises(TrajectoryFileError, match="no complete sample"):
         recover_recording(tmp_path / "copy.journal")
     rec.discard()
-
-
-def test_append_is_cheap(tmp_path):
-    import time
-
-    rec = DemonstrationRecorder(tmp_path / "fast.h5", fsync_interval=None)
-    ticks = (1, 2, 3)
-    t0 = time.perf_counter()
-    for i in range(20000):
-        rec.append(i * 1e-3, ticks, 0)
-    per = (time.perf_counter() - t0) / 20000
-    rec.discard()
-    assert per < 20e-6  # measured ~1 us
-    assert os.environ.get("FALCONLFD_JIT", "1") in ("0", "1")

@@ -43,12 +43,12 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
-import time
 import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .clock import as_clock
 from .errors import InputError
 from .kinematics import WORKSPACE_BOX
 from .plant import LED_RED, Plant, PlantBase, PlantError, Reading
@@ -163,8 +163,10 @@ class SafePlant(PlantBase):
         The plant to protect. ``SafePlant`` forwards ``dt``, ``realtime``, ``name``.
     limits : SafetyLimits, optional
         Default :class:`SafetyLimits()`.
-    clock : callable, optional
-        Seconds, monotonic (default ``time.perf_counter``); tests pass a fake one.
+    clock : Clock or callable, optional
+        Where the watchdog and the heartbeat read the time: a :mod:`falconlfd.clock` clock
+        or a callable returning seconds (default the system clock); tests pass a
+        :class:`~falconlfd.clock.FakeClock`, the loop the clock of its schedule.
 
     Attributes
     ----------
@@ -180,7 +182,7 @@ class SafePlant(PlantBase):
         Filtered speed at the last reading (m/s).
     """
 
-    def __init__(self, plant: Plant, limits: SafetyLimits | None = None, *, clock=time.perf_counter) -> None:
+    def __init__(self, plant: Plant, limits: SafetyLimits | None = None, *, clock=None) -> None:
         self.plant = plant
         self.limits = limits if limits is not None else SafetyLimits()
         if not isinstance(self.limits, SafetyLimits):
@@ -189,7 +191,8 @@ class SafePlant(PlantBase):
         self.realtime = bool(plant.realtime)
         self.name = f"{plant.name} (safety layer)"
         self.latched: SafetyStop | None = _latch_of(plant)
-        self._clock = clock
+        self.clock = as_clock(clock)
+        self._clock = self.clock.now
         self._last: float | None = None
         self._zero = np.zeros(3)
         self._tau = np.zeros(3)

@@ -23,9 +23,21 @@ counters are); in homing mode the axes report homed one after another (after
 counts are absolute.
 
 Faults can be injected at any time (:meth:`EmulatedFalconLink.inject`, or scheduled in
-simulated time with :meth:`EmulatedFalconLink.schedule`): dropped replies, corrupted
-replies (bad frame, bad nibble, truncated, junk), a stalled link, an unplug, a loader that
-fails its handshake, a corrupted upload echo. Every command received is kept in
+simulated time with :meth:`EmulatedFalconLink.schedule`): dropped replies (also at random,
+``drop_rate``), late replies, corrupted replies (bad frame, bad nibble, truncated, junk), a
+stalled link, an unplug, a loader that fails its handshake, a corrupted upload echo.
+
+Wire timing. In real time (``realtime=True``) a read that finds nothing waits for its
+timeout on the link's ``clock`` (a :class:`~falconlfd.clock.FakeClock` in tests), a reply
+becomes readable ``reply_latency`` seconds after its command, and a late reply
+(``inject("late", delay=...)``) that much later; in virtual time a late reply is released
+by the next command (it arrives one exchange late). :meth:`EmulatedFalconLink.pending`
+reports the bytes readable now, as pyftdi's buffer does.
+
+Homing bit (``homing_model``): ``"libnifalcon"`` (default) follows libnifalcon's firmware
+notes: the homed flags are reported only in replies to packets that set the homing-mode
+bit; ``"latched"`` reports them in every reply once homed (what captures of Novint's
+driver, which clears the bit after homing, imply). Every command received is kept in
 :attr:`EmulatedFalconLink.commands` (and what the host tried to write after an unplug in
 :attr:`EmulatedFalconLink.lost_writes`), so tests can check what went over the wire.
 
@@ -37,13 +49,13 @@ scripted demonstrator's reach, pressing the start and stop buttons around it;
 from __future__ import annotations
 
 import bisect
-import time
 from collections import deque
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
+from ..clock import as_clock
 from ..units import FIRMWARE_SIGN
 from .errors import DeviceDisconnectedError, TransportError
 from .firmware import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE, dummy_firmware
@@ -74,7 +86,10 @@ __all__ = [
 #: The paper's demonstration (FALCON.md section 8): start and end points (m).
 PAPER_REACH = ((0.005, -0.052, 0.108), (0.0, 0.05, 0.14))
 #: Faults :meth:`EmulatedFalconLink.inject` knows.
-FAULTS = ("drop", "corrupt", "stall", "unstall", "unplug", "fail_handshake", "corrupt_echo", "power_cycle")
+FAULTS = ("drop", "late", "corrupt", "stall", "unstall", "unplug", "fail_handshake", "corrupt_echo",
+          "power_cycle")
+#: Firmware behaviours of the homing-mode bit the emulated Falcon can model.
+HOMING_MODELS = ("libnifalcon", "latched")
 _CORRUPT_MODES = ("frame", "nibble", "truncate", "junk")
 
 
@@ -142,14 +157,28 @@ class EmulatedFalconLink:
     history : int
         How many received commands :attr:`commands` keeps.
     seed : int, optional
-        Seeds the default simulator and the junk of corrupted packets.
+        Seeds the default simulator, the junk of corrupted packets and random drops.
+    clock : Clock or callable, optional
+        The wire's clock in real time (default the system clock).
+    reply_latency : float
+        Real time only: seconds from a command to its reply being readable.
+    drop_rate : float
+        Probability that a reply is lost on the wire (seeded by ``seed``).
+    homing_model : {"libnifalcon", "latched"}
+        When the homed flags are reported (see the module notes).
     """
 
     def __init__(self, sim=None, *, p0=None, realtime: bool = False, hand: Callable | None = None,
                  buttons: Callable[[float], int] | None = None, homed: bool = False,
                  homing_time: float = 0.3, handshake: bool = True, firmware_loaded: bool = False,
                  expected_image: bytes | None = None, hold_until_homed: bool = True,
-                 history: int = 200_000, seed: int | None = None, name: str = "emulated Falcon") -> None:
+                 history: int = 200_000, seed: int | None = None, name: str = "emulated Falcon",
+                 clock=None, reply_latency: float = 0.0, drop_rate: float = 0.0,
+                 homing_model: str = "libnifalcon") -> None:
+        if homing_model not in HOMING_MODELS:
+            raise ValueError(f"homing_model must be one of {HOMING_MODELS}, got {homing_model!r}")
+        if not 0.0 <= drop_rate < 1.0:
+            raise ValueError(f"drop_rate must be in [0, 1), got {drop_rate!r}")
         if sim is None:
             from ..sim import FalconSimulator
 
@@ -157,6 +186,12 @@ class EmulatedFalconLink:
         self.sim = sim
         self.name = name
         self.realtime = bool(realtime)
+        self.clock = as_clock(clock)
+        self.reply_latency = float(reply_latency)
+        self.drop_rate = float(drop_rate)
+        self.homing_model = homing_model
+        self.dropped = 0  # replies lost on the wire (injected or at random)
+        self.late_sent = 0  # replies delivered late
         self.dt = float(sim.dt)
         self._p0 = p0
         self._buttons = buttons
@@ -176,6 +211,9 @@ class EmulatedFalconLink:
         self.closed = False
         # faults
         self._drop = 0
+        self._late: list[float] = []  # delays of the next late replies
+        self._inflight: deque[tuple[int, bytes]] = deque()  # (readable at ns, bytes) in real time
+        self._held: list[bytes] = []  # late replies waiting for the next command (virtual time)
         self._corrupt: list[str] = []
         self._corrupt_echo = 0
         self.stalled = False
@@ -207,6 +245,8 @@ class EmulatedFalconLink:
         self._update_hand()
         self._n_cmd = 0
         self._out.clear()
+        self._inflight.clear()
+        self._held.clear()
         self._loader_in.clear()
 
     @property
@@ -242,11 +282,13 @@ class EmulatedFalconLink:
         self._buttons = buttons
 
     # ---- faults --------------------------------------------------------------------------
-    def inject(self, fault: str, n: int = 1, mode: str = "frame") -> None:
+    def inject(self, fault: str, n: int = 1, mode: str = "frame", delay: float = 0.002) -> None:
         """Inject a fault now.
 
         ``"drop"``/``"corrupt"``: the next ``n`` replies are lost / corrupted (``mode`` one
-        of ``"frame"``, ``"nibble"``, ``"truncate"``, ``"junk"``); ``"stall"``: no reply
+        of ``"frame"``, ``"nibble"``, ``"truncate"``, ``"junk"``); ``"late"``: the next
+        ``n`` replies arrive ``delay`` seconds late (real time) or after the next command
+        (virtual time); ``"stall"``: no reply
         until ``"unstall"``; ``"unplug"``: every later call fails as if the cable were
         pulled; ``"fail_handshake"``: the loader stops answering; ``"corrupt_echo"``: the
         next ``n`` upload echoes carry a wrong byte; ``"power_cycle"``: the device restarts
@@ -254,6 +296,8 @@ class EmulatedFalconLink:
         """
         if fault == "drop":
             self._drop += int(n)
+        elif fault == "late":
+            self._late.extend([float(delay)] * int(n))
         elif fault == "corrupt":
             if mode not in _CORRUPT_MODES:
                 raise ValueError(f"corrupt mode must be one of {_CORRUPT_MODES}, got {mode!r}")
@@ -306,11 +350,31 @@ class EmulatedFalconLink:
             self._loader_rx(data)
         return len(data)
 
+    def _arrive(self, now_ns: int) -> None:
+        q = self._inflight
+        while q and q[0][0] <= now_ns:
+            self._out += q.popleft()[1]
+
+    def pending(self) -> int:
+        """Bytes readable now (what pyftdi's buffer would hold)."""
+        if self._inflight:
+            self._arrive(self.clock.now_ns())
+        return len(self._out)
+
     def read(self, n: int, timeout: float) -> bytes:
         self._check_plugged("read")
+        if self._inflight:
+            clock = self.clock
+            now = clock.now_ns()
+            self._arrive(now)
+            if not self._out and timeout > 0:
+                due = self._inflight[0][0]
+                if due <= now + int(timeout * 1e9):
+                    clock.sleep_until_ns(due)  # the reply arrives within the wait
+                    self._arrive(clock.now_ns())
         if not self._out:
             if self.realtime and timeout > 0:
-                time.sleep(timeout)  # a silent device: the wire waits for its timeout
+                self.clock.sleep(timeout)  # a silent device: the wire waits for its timeout
             return b""
         out = bytes(self._out[:n])
         del self._out[:n]
@@ -347,11 +411,24 @@ class EmulatedFalconLink:
     def reset(self) -> None:
         self._check_plugged("reset")
         self._out.clear()
+        self._inflight.clear()
 
     def purge(self) -> None:
         self._check_plugged("purge")
         self._out.clear()
+        self._inflight.clear()
+        self._held.clear()
         self._cmd.clear()
+
+    def reopen(self) -> None:
+        """Close and reopen the USB device: buffers and the FTDI's settings are lost, the
+        microcontroller keeps running (its state is unchanged)."""
+        self._check_plugged("reopen")
+        self.reopens = getattr(self, "reopens", 0) + 1
+        self.purge()
+        self._loader_in.clear()
+        self.baud, self.latency_ms = 9600, 16
+        self.dtr = self.rts = self.line_8n1 = False
 
     def close(self) -> None:
         self.closed = True
@@ -436,10 +513,18 @@ class EmulatedFalconLink:
                 if axes == 3:
                     self._offset = (0, 0, 0)
                     self._update_hand()
+        if self._held:  # virtual time: the late replies arrive before this command's reply
+            for late in self._held:
+                self._out += late
+            self._held.clear()
         if self.stalled or self.unplugged:
             return
         if self._drop:
             self._drop -= 1
+            self.dropped += 1
+            return
+        if self.drop_rate and self._rng.random() < self.drop_rate:
+            self.dropped += 1
             return
         k = r.ticks
         o = self._offset
@@ -447,10 +532,25 @@ class EmulatedFalconLink:
         if not (-32768 <= e0 <= 32767 and -32768 <= e1 <= 32767 and -32768 <= e2 <= 32767):
             e0, e1, e2 = (max(-32768, min(32767, v)) for v in (e0, e1, e2))  # the counter saturates
         buttons = int(self._buttons(r.t)) & 0x0F if self._buttons is not None else 0
-        out = encode_status((e0, e1, e2), buttons | ((1 << self._homed_axes) - 1) << 4)
+        report = self.homing_model == "latched" or info & HOMING_MODE
+        flags = ((1 << self._homed_axes) - 1) << 4 if report else 0
+        out = encode_status((e0, e1, e2), buttons | flags)
         if self._corrupt:
             out = self._corrupted(out, self._corrupt.pop(0))
-        self._out += out
+        delay = self.reply_latency if self.realtime else 0.0
+        if self._late:
+            self.late_sent += 1
+            d = self._late.pop(0)
+            if not self.realtime:
+                self._held.append(out)
+                return
+            delay += d
+        q = self._inflight
+        if delay > 0 or q:  # bytes on a wire keep their order: nothing overtakes a late reply
+            due = self.clock.now_ns() + int(delay * 1e9)
+            q.append((max(due, q[-1][0]) if q else due, out))
+        else:
+            self._out += out
 
     def _corrupted(self, p: bytes, mode: str) -> bytes:
         b = bytearray(p)
@@ -470,12 +570,13 @@ class EmulatedFalconLink:
 def emulated_falcon(*, sim=None, realtime: bool = False, hand: Callable | None = None,
                     buttons: Callable[[float], int] | None = None, homed: bool = False,
                     firmware: bytes | None = None, link_options: dict | None = None,
-                    seed: int | None = None, **device_options):
+                    seed: int | None = None, clock=None, **device_options):
     """A :class:`~.falcon.FalconDevice` over an :class:`EmulatedFalconLink`.
 
     The driver is the one the USB Falcon uses; only the transport differs. Without
     ``firmware`` a generated stand-in image (:func:`~.firmware.dummy_firmware`) is
-    uploaded. The link is ``device.link`` (faults, the commands received).
+    uploaded. The link is ``device.link`` (faults, the commands received). ``clock``
+    (default the system clock) is shared by the link and the driver.
     ``device_options`` go to :class:`~.falcon.FalconDevice` (``reply_timeout``,
     ``retries``, ``homing``, ``notify`` ...).
     """
@@ -483,9 +584,10 @@ def emulated_falcon(*, sim=None, realtime: bool = False, hand: Callable | None =
 
     image = dummy_firmware() if firmware is None else bytes(firmware)
     link = EmulatedFalconLink(sim, realtime=realtime, hand=hand, buttons=buttons, homed=homed, seed=seed,
-                              **(link_options or {}))
+                              clock=clock, **(link_options or {}))
     device_options.setdefault("name", link.name)
-    return FalconDevice(link, firmware=image, realtime=realtime, truth=link.truth, **device_options)
+    return FalconDevice(link, firmware=image, realtime=realtime, truth=link.truth, clock=clock,
+                        **device_options)
 
 
 class _Path:

@@ -11,15 +11,25 @@ and a clear :class:`~falconlfd.plant.PlantError`:
 
 * a malformed status packet is dropped (counted in :attr:`FalconDevice.stats`); a cycle
   without a valid reply within ``reply_timeout`` re-sends the command up to ``retries``
-  times, then raises :class:`~.errors.LinkStalledError`;
+  times, then raises :class:`~.errors.LinkStalledError`. The defaults are one timing
+  budget with the safety layer's watchdog (docs/hardware.md): ``(retries + 1) *
+  reply_timeout`` = 4.5 ms < 5 ms, so one lost or corrupted packet costs one re-send, never
+  the run;
+* the device answers every command with one packet, so the driver counts the replies it
+  is owed: when a late reply turns up (after its re-send went out), the exchange reads the
+  packets waiting and keeps the newest, as libnifalcon does; the older ones are counted
+  as stale and the exchange as one that lagged (:class:`LinkStats`), so the readings never
+  stay one exchange behind;
 * a transport failure raises :class:`~.errors.DeviceDisconnectedError` (unplug) or
   :class:`~.errors.TransportError`; any failure inside an exchange but an unplug first
   tries to send the zero-torque packet (the exception's notes say whether it went out);
 * a command that is not three finite numbers is refused (``ValueError`` from
   :func:`~falconlfd.units.model_to_firmware`) and zero torque is sent instead, so the
   motors never keep the previous command;
-* one exchange takes a bounded time whatever arrives: ``reply_timeout`` per attempt even
-  when the link streams bytes that never form a packet;
+* one exchange is bounded in time and in bytes whatever arrives: each attempt ends after
+  ``reply_timeout`` (on the injected ``clock``) or after reading the bytes of the packets
+  owed plus ``junk_packets`` packets' worth of junk, whichever comes first, so a link
+  that streams garbage ends the attempt after a fixed number of reads, never a busy spin;
 * no firmware answering and no image supplied raises :class:`~.errors.FirmwareImageError`
   that says how to supply one; a loader that does not answer raises
   :class:`~.errors.HandshakeError`.
@@ -28,19 +38,30 @@ Homing (FALCON.md section 9): encoder counts are meaningful only once all three 
 report homed. :meth:`FalconDevice.home` sets the homing-mode bit and guides the user (pull
 the grip fully out, then push it in) through a callback, with the LEDs showing the state:
 red while no axis is homed, blue while some are, green when all are.
+
+The homing-mode bit (``homing_bit``): libnifalcon's firmware notes say the bit must be set
+in every packet for the Falcon to stay homed, and that the homed flags are reported only
+while it is set; libnifalcon's tools therefore set it in every packet, and so does this
+driver by default (``homing_bit="always"``). Captured packets of Novint's own driver set
+it only while homing; ``homing_bit="while_homing"`` does that, and since such a firmware
+may then stop reporting the flags, the driver keeps its own record that homing finished
+(a reading is homed when the flags say so or homing finished in this session). The
+emulated Falcon models both firmware behaviours (``homing_model``).
 """
 
 from __future__ import annotations
 
-import time
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from ..clock import as_clock
 from ..plant import PlantBase, Reading
 from ..units import model_to_firmware
 from .errors import (
     DeviceDisconnectedError,
     FirmwareImageError,
+    FirmwareUploadError,
     HandshakeError,
     HomingError,
     LinkStalledError,
@@ -63,7 +84,19 @@ from .protocol import (
 )
 from .transport import Transport
 
-__all__ = ["FalconDevice", "LinkStats", "HOMING_INSTRUCTIONS"]
+__all__ = ["FalconDevice", "LinkStats", "HOMING_INSTRUCTIONS", "REPLY_TIMEOUT", "RETRIES",
+           "FIRMWARE_ANSWER_WAIT", "HOMING_BIT_POLICIES"]
+
+#: Default wait for one reply (s): a Falcon answers within about 1 ms (USB frame and the
+#: 1 ms latency timer); see the timing budget in docs/hardware.md.
+REPLY_TIMEOUT = 0.0015
+#: Default re-sends of a command whose reply is missing.
+RETRIES = 2
+#: How long the firmware may take to answer after an upload (s); libnifalcon's
+#: ``isFirmwareLoaded`` polls about 1,000 times (about 1 s).
+FIRMWARE_ANSWER_WAIT = 1.0
+#: ``homing_bit`` policies: set in every packet (libnifalcon), or only while homing (Novint).
+HOMING_BIT_POLICIES = ("always", "while_homing")
 
 #: What the user is told to do while homing.
 HOMING_INSTRUCTIONS = ("Homing: pull the grip fully out towards you, then push it all the way in "
@@ -83,9 +116,17 @@ class LinkStats:
     malformed : int
         Malformed candidates dropped.
     missed : int
-        Cycles whose reply did not arrive within the reply timeout (each re-sent).
+        Attempts whose reply did not arrive within the reply timeout (each one re-sent:
+        the number of retries).
     stale : int
-        Extra valid packets discarded to read the newest one after a re-send.
+        Older valid packets discarded to keep the newest (late replies).
+    lagged : int
+        Exchanges that found older replies waiting (the link ran behind, and caught up).
+    lost : int
+        Replies owed by the device that never came (dropped on the wire) once a newer
+        reply had arrived.
+    junk : int
+        Bytes discarded outside any packet.
     """
 
     exchanges: int = 0
@@ -93,6 +134,9 @@ class LinkStats:
     malformed: int = 0
     missed: int = 0
     stale: int = 0
+    lagged: int = 0
+    lost: int = 0
+    junk: int = 0
 
 
 class FalconDevice(PlantBase):
@@ -109,9 +153,25 @@ class FalconDevice(PlantBase):
         Report readings in wall-clock time (a real device). False (the emulated device in
         virtual time) counts ``dt`` per step.
     reply_timeout : float
-        How long one exchange waits for the status packet (s).
+        How long one attempt of an exchange waits for the status packet (s); default
+        :data:`REPLY_TIMEOUT`.
     retries : int
-        Re-sends of a command whose reply is missing before the link counts as stalled.
+        Re-sends of a command whose reply is missing before the link counts as stalled;
+        default :data:`RETRIES`. Keep ``(retries + 1) * reply_timeout`` below the safety
+        layer's watchdog, or no re-send can save a cycle (the loop checks this).
+    junk_packets : int
+        Byte bound of one attempt beyond the packets owed, in packets (16 bytes each).
+    firmware_wait : float
+        How long the firmware may take to answer after an upload (s).
+    upload_attempts : int
+        Whole firmware loads tried (closing and reopening the link between them when it
+        can, as libnifalcon's tools do) before giving up.
+    homing_bit : {"always", "while_homing"}
+        Set the homing-mode bit in every packet (libnifalcon, the default) or only while
+        homing (Novint's driver); see the module notes.
+    clock : Clock or callable, optional
+        Where the reply deadlines and the reading times come from (default the system
+        clock, :mod:`falconlfd.clock`); tests pass a :class:`~falconlfd.clock.FakeClock`.
     homing : {"guide", "require", "skip"}
         At the first :meth:`reset`: home with the user's help if needed (``"guide"``), fail
         if not homed (``"require"``), or return un-homed readings (``"skip"``; the loop then
@@ -132,17 +192,31 @@ class FalconDevice(PlantBase):
     reproducible = False
 
     def __init__(self, link: Transport, *, firmware=None, realtime: bool = True,
-                 reply_timeout: float = 0.01, retries: int = 2, homing: str = "guide",
+                 reply_timeout: float = REPLY_TIMEOUT, retries: int = RETRIES, homing: str = "guide",
                  homing_timeout: float = 60.0, notify: Callable[[str], None] | None = None,
-                 truth: Callable[[], dict] | None = None, dt: float = 0.001, name: str | None = None) -> None:
+                 truth: Callable[[], dict] | None = None, dt: float = 0.001, name: str | None = None,
+                 junk_packets: int = 2, firmware_wait: float = FIRMWARE_ANSWER_WAIT,
+                 upload_attempts: int = 10,
+                 homing_bit: str = "always", clock=None) -> None:
         if homing not in ("guide", "require", "skip"):
             raise ValueError(f"homing must be 'guide', 'require' or 'skip', got {homing!r}")
+        if homing_bit not in HOMING_BIT_POLICIES:
+            raise ValueError(f"homing_bit must be one of {HOMING_BIT_POLICIES}, got {homing_bit!r}")
+        if not (math.isfinite(reply_timeout) and reply_timeout > 0):
+            raise ValueError(f"reply_timeout must be a positive time in s, got {reply_timeout!r}")
+        if int(retries) < 0 or int(junk_packets) < 0:
+            raise ValueError(f"retries and junk_packets must be >= 0, got {retries!r}, {junk_packets!r}")
         self.link = link
+        self.clock = as_clock(clock)
         self.dt = float(dt)
         self.realtime = bool(realtime)
         self.name = name or link.name
         self.reply_timeout = float(reply_timeout)
         self.retries = int(retries)
+        self.junk_packets = int(junk_packets)
+        self.firmware_wait = float(firmware_wait)
+        self.upload_attempts = max(1, int(upload_attempts))
+        self.homing_bit = homing_bit
         self.homing = homing
         self.homing_timeout = float(homing_timeout)
         self._firmware = firmware
@@ -152,10 +226,12 @@ class FalconDevice(PlantBase):
         self.stats = LinkStats()
         self._opened = False
         self._closed = False
-        self._homing_bit = 0
+        self._homing_bit = HOMING_MODE if homing_bit == "always" else 0
+        self._homed_here = False  # homing finished in this session (the "while_homing" record)
+        self._owed = 0  # replies the device owes (commands sent and not yet answered)
         self._n = 0
-        self._t0 = time.perf_counter()
-        self._zero_packet = encode_command((0, 0, 0), 0)
+        self._t0 = self.clock.now()
+        self._zero_packet = encode_command((0, 0, 0), self._homing_bit)
         self.last_command: tuple[int, int, int] = (0, 0, 0)
 
     # ---- the protocol --------------------------------------------------------------------
@@ -168,10 +244,9 @@ class FalconDevice(PlantBase):
             raise TransportError(f"{self.name}: the device was closed")
         if not self._opened:
             self._open()
-        self._homing_bit = 0
         self._n = 0
         r = self._exchange((0, 0, 0), LED_GREEN)
-        self._t0 = time.perf_counter()
+        self._t0 = self.clock.now()
         return Reading(0.0, r.ticks, r.buttons, r.homed, truth=r.truth)
 
     def step(self, tau, leds: int = 0) -> Reading:
@@ -216,11 +291,7 @@ class FalconDevice(PlantBase):
                 except FirmwareImageError as exc:
                     raise FirmwareImageError(f"{self.name} runs no firmware yet and needs it uploaded: "
                                              f"{exc}") from None
-            self._notify(f"{self.name}: uploading firmware ({len(image)} bytes)")
-            upload_firmware(self.link, bytes(image))
-            if not self._probe():
-                raise HandshakeError(f"{self.name}: firmware uploaded, but the device does not answer "
-                                     "in normal mode; power-cycle it and try again")
+            self._upload(bytes(image))
         self._opened = True
         r = self._exchange((0, 0, 0), 0)
         if not r.homed:
@@ -229,13 +300,50 @@ class FalconDevice(PlantBase):
             elif self.homing == "require":
                 raise HomingError(f"{self.name} is not homed; {HOMING_INSTRUCTIONS}")
 
-    def _probe(self, tries: int = 5) -> bool:
-        """Whether firmware answers a zero-torque packet."""
+    def _upload(self, image: bytes) -> None:
+        """Load the firmware; a load whose firmware never answers is repeated (closing and
+        reopening the link between loads when the link can), up to ``upload_attempts``."""
+        for attempt in range(1, self.upload_attempts + 1):
+            self._notify(f"{self.name}: uploading firmware ({len(image)} bytes"
+                         + (f", attempt {attempt} of {self.upload_attempts})" if attempt > 1 else ")"))
+            try:
+                upload_firmware(self.link, image, attempts=1)
+            except (HandshakeError, FirmwareUploadError) as exc:
+                if attempt == self.upload_attempts:
+                    exc.add_note(f"gave up after {attempt} whole firmware loads")
+                    raise
+                self._reopen()
+                continue
+            if self._probe(self.firmware_wait):
+                return
+            if attempt < self.upload_attempts:
+                self._reopen()
+        raise HandshakeError(f"{self.name}: firmware uploaded {self.upload_attempts} times, but the device "
+                             f"does not answer in normal mode (waited {self.firmware_wait:.1f} s each time); "
+                             "power-cycle it and try again")
+
+    def _reopen(self) -> None:
+        reopen = getattr(self.link, "reopen", None)
+        if reopen is not None:
+            reopen()
+
+    def _probe(self, wait: float | None = None, tries: int = 5) -> bool:
+        """Whether firmware answers a zero-torque packet, within ``wait`` seconds (at least
+        ``tries`` packets; at most one per ``reply_timeout`` of the wait)."""
         self._reader.clear()
-        for _ in range(tries):
+        self._owed = 0
+        n = tries if wait is None else max(tries, int(math.ceil(wait / self.reply_timeout)))
+        t_end = None if wait is None else self.clock.now() + wait
+        for i in range(n):
             self._write_raw(self._zero_packet)
-            if self._read_packet(self.reply_timeout) is not None:
+            self._owed += 1
+            p, _ = self._collect(self.reply_timeout)
+            if p is not None:
+                self._owed = 0
                 return True
+            if t_end is not None and i + 1 >= tries and self.clock.now() >= t_end:
+                break
+        self._owed = 0
         return False
 
     def home(self, timeout: float | None = None) -> None:
@@ -249,7 +357,8 @@ class FalconDevice(PlantBase):
         limit = self.homing_timeout if timeout is None else float(timeout)
         self._notify(HOMING_INSTRUCTIONS)
         self._homing_bit = HOMING_MODE
-        t_end = time.perf_counter() + limit
+        clock = self.clock
+        t_end = clock.now() + limit
         shown = -1
         n = 0
         try:
@@ -264,14 +373,15 @@ class FalconDevice(PlantBase):
                 if count == 3:
                     break
                 n += 1
-                late = time.perf_counter() > t_end if self.realtime else n * self.dt > limit
+                late = clock.now() > t_end if self.realtime else n * self.dt > limit
                 if late:
                     raise HomingError(f"{self.name}: homing did not finish within {limit:.0f} s "
                                       f"({count} of 3 axes homed); {HOMING_INSTRUCTIONS}")
                 if self.realtime:
-                    time.sleep(self.dt)
+                    clock.sleep(self.dt)
+            self._homed_here = True
         finally:
-            self._homing_bit = 0
+            self._homing_bit = HOMING_MODE if self.homing_bit == "always" else 0
         self._exchange((0, 0, 0), LED_GREEN)
         self._notify(f"{self.name}: homed")
 
@@ -290,57 +400,113 @@ class FalconDevice(PlantBase):
         except OSError as exc:
             raise TransportError(f"{self.name}: write failed ({exc})") from exc
 
-    def _read_packet(self, timeout: float) -> bytes | None:
-        """The next valid packet within ``timeout`` (s), or None; at least one read is made.
+    def _collect(self, timeout: float) -> tuple[bytes | None, int]:
+        """Read the replies owed (``self._owed``) within ``timeout`` (s); keep the newest.
 
-        The deadline holds whatever arrives: a link that streams garbage (or packets that
-        never complete) ends the wait like a silent one, so an exchange never hangs with
-        the last torque applied."""
+        Returns ``(newest packet or None, valid packets read)``. Bounded in time (the
+        deadline on ``self.clock``) and in bytes (the owed packets plus ``junk_packets``
+        packets' worth): a link that streams garbage, or floods packets, ends the attempt
+        after a fixed number of reads. An empty read ends it too: a transport returns
+        nothing only after waiting its timeout. At least one read is made."""
         reader = self._reader
-        deadline = time.perf_counter() + timeout
-        tried = False
-        if not len(reader):  # the usual case: one whole packet in one read
-            chunk = self.link.read(PACKET_SIZE, timeout)
+        link = self.link
+        owed = self._owed if self._owed > 0 else 1
+        if not len(reader) and owed == 1:  # the usual case: one whole packet in one read
+            chunk = link.read(PACKET_SIZE, timeout)
             if len(chunk) == PACKET_SIZE and is_packet(chunk):
-                return chunk
+                self._owed -= 1
+                return chunk, 1
+            if not chunk:
+                return None, 0
             reader.feed(chunk)
-            tried = True
-        p = reader.pop()
-        while p is None:
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0 and tried:
-                break
-            chunk = self.link.read(PACKET_SIZE - len(reader) if len(reader) < PACKET_SIZE else PACKET_SIZE,
-                                   max(remaining, 0.0))
-            tried = True
-            if chunk:
-                reader.feed(chunk)
+            budget = (owed + self.junk_packets) * PACKET_SIZE - len(chunk)
+        else:
+            budget = (owed + self.junk_packets) * PACKET_SIZE
+        clock = self.clock
+        deadline = clock.now() + timeout
+        newest = None
+        got = 0
+        while True:
+            p = reader.pop()
+            while p is not None:
+                newest = p
+                got += 1
+                self._owed -= 1
                 p = reader.pop()
+            if self._owed <= 0 or budget <= 0:
+                break
+            remaining = deadline - clock.now()
+            if remaining <= 0:
+                break
+            want = min(self._owed * PACKET_SIZE - len(reader), budget)
+            chunk = link.read(want if want > 0 else PACKET_SIZE, remaining)
+            if not chunk:
+                break
+            budget -= len(chunk)
+            reader.feed(chunk)
+        stats = self.stats
+        stats.malformed = reader.malformed
+        stats.junk = reader.junk
+        return newest, got
+
+    def _drain(self) -> tuple[bytes | None, int]:
+        """Valid packets the host holds already (:meth:`Transport.pending`, no USB transfer):
+        ``(newest or None, count)``. Bounded by the bytes pending when called."""
+        pending = getattr(self.link, "pending", None)
+        n = pending() if pending is not None else 0
+        if n < PACKET_SIZE and len(self._reader) + n < PACKET_SIZE:
+            return None, 0
+        reader = self._reader
+        if n:
+            reader.feed(self.link.read(n, 0.0))
+        newest = None
+        got = 0
+        p = reader.pop()
+        while p is not None:
+            newest = p
+            got += 1
+            p = reader.pop()
+        if got:
+            self._owed = max(0, self._owed - got)
         self.stats.malformed = reader.malformed
-        return p
+        self.stats.junk = reader.junk
+        return newest, got
 
     def _exchange(self, forces: tuple[int, int, int], leds: int, raw_info: bool = False):
         packet = encode_command(forces, leds | self._homing_bit)
+        stats = self.stats
         try:
+            old, n_old = self._drain()  # before the write, any packet waiting is a late reply
+            if old is not None:
+                stats.stale += n_old
+                stats.lagged += 1
             sent = 0
             while True:
                 self._write_raw(packet)
                 sent += 1
-                self.stats.exchanges += 1
-                p = self._read_packet(self.reply_timeout)
+                stats.exchanges += 1
+                self._owed += 1
+                p, got = self._collect(self.reply_timeout)
                 if p is not None:
                     break
-                self.stats.missed += 1
+                stats.missed += 1
                 if sent > self.retries:
+                    self._owed = 0
                     self._stalled()
-            # after a re-send a late reply may follow: keep the newest packet (at most one
-            # per extra command sent, so a link that floods packets cannot hold the cycle)
-            for _ in range(sent - 1):
-                newer = self._read_packet(0.0)
-                if newer is None:
-                    break
-                self.stats.stale += 1
+            newer, extra = self._drain()  # packets already on the host behind this one
+            if newer is not None:
                 p = newer
+                got += extra
+            if got > 1:  # older replies were waiting: keep the newest, the link caught up
+                stats.stale += got - 1
+                stats.lagged += 1
+            if sent == 1 and self._owed > 0:
+                # this attempt waited its whole timeout for replies owed from an earlier cycle
+                # (its re-sends): they were lost on the wire
+                stats.lost += self._owed
+                self._owed = 0
+            # after a re-send of this cycle the replies still owed may come yet: the next
+            # exchange waits for them and keeps the newest
         except DeviceDisconnectedError as exc:
             raise DeviceDisconnectedError(
                 f"{self.name} is disconnected (unplugged, powered off or reset): {exc}; zero torque "
@@ -352,13 +518,14 @@ class FalconDevice(PlantBase):
             self._zero_after_failure(exc)
             raise
         self.last_command = forces
-        self.stats.replies += 1
+        stats.replies += 1
         e0, e1, e2, info = _unpack3(p)
         if raw_info:
             return (e0, e1, e2), (info & HOMED_ALL) >> 4
-        t = time.perf_counter() - self._t0 if self.realtime else self._n * self.dt
+        t = self.clock.now() - self._t0 if self.realtime else self._n * self.dt
         truth = self._truth() if self._truth is not None else None
-        return Reading(t, (e0, e1, e2), info & BUTTONS_MASK, (info & HOMED_ALL) == HOMED_ALL, truth=truth)
+        homed = (info & HOMED_ALL) == HOMED_ALL or (self._homed_here and self.homing_bit == "while_homing")
+        return Reading(t, (e0, e1, e2), info & BUTTONS_MASK, homed, truth=truth)
 
     def _zero_after_failure(self, exc: BaseException) -> None:
         """Best effort: send the zero-torque packet after ``exc``; say in its notes whether it went."""

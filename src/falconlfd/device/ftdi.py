@@ -177,14 +177,40 @@ class PyFtdiTransport:
             raise DeviceNotFoundError(f"a Falcon is attached but cannot be opened: {problem}")
         self.serial = ser
         self.name = f"Falcon {ser}" if ser else "Falcon"
-        self._ftdi = Ftdi()
-        ms = max(1, int(usb_timeout * 1000))
-        try:
-            self._ftdi.open_from_device(dev)
-            self._ftdi.timeouts = (ms, ms)
-        except (FtdiError, ValueError, OSError) as exc:
-            raise _map_error(exc, "open", self.name) from exc
+        self._Ftdi = Ftdi
+        self._dev = dev
+        self._ms = max(1, int(usb_timeout * 1000))
+        self._open_ftdi()
         self._closed = False
+
+    def _open_ftdi(self) -> None:
+        self._ftdi = self._Ftdi()
+        try:
+            self._ftdi.open_from_device(self._dev)
+            self._ftdi.timeouts = (self._ms, self._ms)
+        except (self._FtdiError, ValueError, OSError) as exc:
+            raise _map_error(exc, "open", self.name) from exc
+
+    def reopen(self) -> None:
+        """Close and reopen the USB device (between whole firmware loads)."""
+        if self._closed:
+            raise TransportError(f"{self.name}: the link is closed")
+        with contextlib.suppress(Exception):
+            self._ftdi.close()
+        self._open_ftdi()
+
+    def pending(self) -> int:
+        """Bytes pyftdi holds from an earlier USB transfer (no transfer is made).
+
+        pyftdi keeps the rest of a transfer in ``Ftdi._readbuffer`` from ``_readoffset``;
+        if a pyftdi version renames them this returns 0 and the driver relies on counting
+        the replies owed."""
+        f = self._ftdi
+        buf = getattr(f, "_readbuffer", None)
+        off = getattr(f, "_readoffset", None)
+        if buf is None or not isinstance(off, int):
+            return 0
+        return max(0, len(buf) - off)
 
     def _call(self, what: str, fn, *args):
         if self._closed:

@@ -40,7 +40,18 @@ class Transport(Protocol):
         ...
 
     def read(self, n: int, timeout: float) -> bytes:
-        """Up to ``n`` bytes: returns once ``n`` arrived or ``timeout`` seconds passed."""
+        """Up to ``n`` bytes: returns once ``n`` arrived or ``timeout`` seconds passed (so an
+        empty result means the whole timeout passed without a byte)."""
+        ...
+
+    def pending(self) -> int:
+        """Bytes already received by the host and buffered, readable without a USB
+        transfer (0 when unknown). The driver uses it to keep the newest packet."""
+        ...
+
+    def reopen(self) -> None:
+        """Close and reopen the USB device (between whole firmware loads, as libnifalcon's
+        tools do). The modem lines and serial settings are lost; the device keeps power."""
         ...
 
     def set_baudrate(self, baud: int) -> int:

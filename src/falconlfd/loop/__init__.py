@@ -10,7 +10,11 @@ into ``KeyboardInterrupt`` while it lasts, when it runs in the main thread).
 Timing. For a plant in virtual time (``plant.realtime`` False, the simulator) the loop runs
 as fast as it computes. For a device it holds the period with a *sleep-then-spin*
 schedule: ``time.sleep`` until ``spin`` seconds before the deadline, then a busy wait on
-``time.perf_counter_ns``. While a real-time run lasts, the garbage collector is disabled
+the clock (``clock``, default ``time.perf_counter_ns``; tests inject a
+:class:`~falconlfd.clock.FakeClock`). Cycle ``k`` is due at ``t0 + k dt``; a loop more
+than :data:`MAX_BEHIND` periods behind skips the slots passed (no burst), and a deadline
+counts as missed when its cycle starts more than :data:`LATE_FRACTION` of a period late or
+is skipped (:meth:`RunLog.period_stats`). While a real-time run lasts, the garbage collector is disabled
 (after a collection), the timer slack is set to 1 ns (Linux ``prctl``) and, when the
 process is permitted, the scheduler is switched to ``SCHED_FIFO``; each of these is best
 effort and recorded in :attr:`RunLog.meta`.
@@ -44,7 +48,7 @@ exit path), ``program`` (:func:`run_program`, the open-ended loop of a play sess
 from __future__ import annotations
 
 from ..plant import LED_BLUE, LED_GREEN, LED_RED
-from ._realtime import MAX_BEHIND, SPIN
+from ._realtime import LATE_FRACTION, MAX_BEHIND, SPIN
 from ._run import NotHomedError
 from .modes import Recording, minimum_jerk, run_record, run_replay
 from .program import Program, run_program
@@ -76,4 +80,5 @@ __all__ = [
     "LED_RED",
     "SPIN",
     "MAX_BEHIND",
+    "LATE_FRACTION",
 ]

@@ -1,6 +1,6 @@
-"""The real-time schedule: the sleep-then-spin pacer, and the process state a real-time run
-holds while it lasts (GC off, 1 ns timer slack, SCHED_FIFO, SIGTERM and SIGHUP as
-``KeyboardInterrupt``)."""
+"""The real-time schedule: the pacer (sleep-then-spin on an injectable clock), and the
+process state a real-time run holds while it lasts (GC off, 1 ns timer slack, SCHED_FIFO,
+SIGTERM and SIGHUP as ``KeyboardInterrupt``)."""
 
 from __future__ import annotations
 
@@ -11,14 +11,18 @@ import gc
 import os
 import signal
 import threading
-import time
 from collections.abc import Iterator
+
+from ..clock import as_clock
 
 #: Default lead time of the busy wait before each deadline (s).
 SPIN = 0.0004
 #: When a real-time loop falls this many periods behind, it re-anchors its schedule
 #: instead of running a burst of back-to-back cycles.
 MAX_BEHIND = 3
+#: A cycle that starts more than this fraction of a period after its deadline missed it
+#: (it is then nearer the next deadline than its own).
+LATE_FRACTION = 0.5
 
 _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
 
@@ -89,38 +93,56 @@ def _terminate_as_interrupt(meta: dict) -> Iterator[None]:
 
 
 class _Pacer:
-    """Holds the period: ``wait()`` returns at the next deadline (real time) or at once.
+    """Holds the schedule: cycle ``k`` is due at ``t0 + k dt``; ``wait()`` returns at the
+    next deadline (real time) or at once (virtual time).
 
-    ``t0`` is the wall time (``time.perf_counter_ns``) of :meth:`start`, ``deadline`` the
-    current cycle's deadline, ``dt_ns`` the period (ns).
+    Attributes
+    ----------
+    t0 : int
+        Clock time (ns) of :meth:`start`, the deadline of slot 0.
+    slot : int
+        Schedule slot of the current cycle (its deadline is ``t0 + slot dt``); ahead of the
+        cycle index by the slots skipped.
+    deadline : int
+        Deadline of the current cycle (ns).
+    skipped : int
+        Slots skipped when the loop fell more than :data:`MAX_BEHIND` periods behind: the
+        pacer then re-anchors on the schedule's grid (the cycle takes the latest slot whose
+        deadline has passed) instead of running a burst of back-to-back cycles. Each
+        skipped slot is a missed deadline.
+    clock : Clock
+        Where the time comes from (:mod:`falconlfd.clock`).
     """
 
-    def __init__(self, dt: float, realtime: bool, spin: float = SPIN) -> None:
+    def __init__(self, dt: float, realtime: bool, spin: float = SPIN, clock=None) -> None:
+        self.clock = as_clock(clock)
         self.dt_ns = int(round(dt * 1e9))
         self.realtime = bool(realtime)
         self.spin_ns = int(spin * 1e9)
-        self.deadline = time.perf_counter_ns()
+        self.deadline = self.clock.now_ns()
         self.t0 = self.deadline
+        self.slot = 0
+        self.skipped = 0
 
     def start(self) -> int:
-        self.t0 = self.deadline = time.perf_counter_ns()
+        self.t0 = self.deadline = self.clock.now_ns()
+        self.slot = 0
+        self.skipped = 0
         return self.t0
 
     def wait(self) -> int:
-        """Advance the deadline by one period and wait for it; return the wall time (ns)."""
-        self.deadline += self.dt_ns
-        now = time.perf_counter_ns()
+        """Move to the next slot and wait for its deadline; return the clock time (ns)."""
+        self.slot += 1
+        dt_ns = self.dt_ns
+        self.deadline = self.t0 + self.slot * dt_ns
+        now = self.clock.now_ns()
         if not self.realtime:
             return now
         behind = now - self.deadline
-        if behind > MAX_BEHIND * self.dt_ns:  # far behind: re-anchor, do not burst
-            self.deadline = now
+        if behind > MAX_BEHIND * dt_ns:  # far behind: skip the slots passed, do not burst
+            skip = behind // dt_ns
+            self.slot += skip
+            self.skipped += skip
+            self.deadline += skip * dt_ns
             return now
-        rest = self.deadline - now - self.spin_ns
-        if rest > 0:
-            time.sleep(rest * 1e-9)
-        while True:
-            now = time.perf_counter_ns()
-            if now >= self.deadline:
-                return now
-
+        return self.clock.sleep_until_ns(self.deadline, self.spin_ns)

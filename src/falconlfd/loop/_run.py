@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -47,7 +46,7 @@ def _write_zero(plant) -> BaseException | None:
     return KeyboardInterrupt("interrupted while writing zero torque")
 
 
-def _wrap_safety(plant, safety):
+def _wrap_safety(plant, safety, clock=None):
     if safety is None:
         return plant
     from ..safety import SafePlant, SafetyLimits
@@ -55,7 +54,7 @@ def _wrap_safety(plant, safety):
     if isinstance(safety, SafePlant):
         return safety
     if isinstance(safety, SafetyLimits):
-        return SafePlant(plant, safety)
+        return SafePlant(plant, safety, clock=clock)
     raise InputError(f"safety must be None, a SafetyLimits or a SafePlant, got {type(safety).__name__}")
 
 
@@ -126,18 +125,22 @@ def _end_cycle(log: RunLog, k: int, now: int, prev: int, pacer: _Pacer,
     k : int
         Row index (the cycle).
     now, prev : int
-        ``time.perf_counter_ns()`` at the start of cycle ``k`` and of cycle ``k - 1``
+        The pacer's clock (ns) at the start of cycle ``k`` and of cycle ``k - 1``
         (``prev`` is not read in row 0).
     pacer : _Pacer
-        The run's schedule: ``t0`` is the start of row 0, ``deadline`` the deadline of
-        cycle ``k``; an overrun is work that ends after the next deadline (real time only).
+        The run's schedule: ``t0`` is the start of row 0, ``slot`` and ``deadline`` the slot
+        and deadline of cycle ``k``; an overrun is work that ends after the next deadline
+        (real time only).
     on_cycle : callable or None
         The run's callback, handed the complete row.
     """
     log.wall[k] = (now - pacer.t0) * 1e-9
     if k:
         log.period[k] = (now - prev) * 1e-9
-    end = time.perf_counter_ns()
+    log.slot[k] = pacer.slot
+    if pacer.realtime:
+        log.late[k] = (now - pacer.deadline) * 1e-9
+    end = pacer.clock.now_ns()
     log.compute[k] = (end - now) * 1e-9
     log.overrun[k] = pacer.realtime and end > pacer.deadline + pacer.dt_ns
     log.n = k + 1

@@ -58,7 +58,7 @@ def _approach_speed(plant) -> float:
 def run_replay(plant: Plant, controller, trajectory, *, approach: float | None = None,
                settle: float = 0.0, safety=None, on_cycle: Callable[[RunLog, int], None] | None = None,
                stop=None, realtime_priority: int | None = 10, spin: float = SPIN,
-               time_scale=None, max_duration: float | None = None) -> RunLog:
+               time_scale=None, max_duration: float | None = None, clock=None) -> RunLog:
     """Follow ``trajectory`` with ``controller`` on ``plant``; return the log of every cycle.
 
     Parameters
@@ -102,6 +102,11 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         With ``time_scale``: the longest the trajectory phase may last (s) before the run
         stops with ``meta["stop_reason"] == "time limit"``; default ``10 * duration / rate +
         60``.
+    clock : Clock or callable, optional
+        The schedule's clock (default the system clock, :mod:`falconlfd.clock`), also handed
+        to the :class:`~falconlfd.safety.SafePlant` made from ``safety``; give a device
+        the same clock (tests run whole real-time runs on a
+        :class:`~falconlfd.clock.FakeClock`).
 
     Returns
     -------
@@ -120,7 +125,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         raise InputError(f"approach must be a duration of 0 s or more, or None, got {approach!r}")
     if not (math.isfinite(settle) and settle >= 0):
         raise InputError(f"settle must be a non-negative duration in seconds, got {settle!r}")
-    wrapped = _wrap_safety(plant, safety)
+    wrapped = _wrap_safety(plant, safety, clock)
     owns_wrapper = wrapped is not plant and wrapped is not safety
     plant = wrapped
     dt = float(plant.dt)
@@ -145,7 +150,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     should_stop = _as_stop(stop)
     p_goal = np.asarray(trajectory.start, dtype=float).reshape(3)
     ref = (np.empty(3), np.empty(3), np.empty(3))
-    pacer = _Pacer(dt, plant.realtime, spin)
+    pacer = _Pacer(dt, plant.realtime, spin, clock)
     exc_out: BaseException | None = None
     with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
         try:
@@ -286,7 +291,7 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                start_button: int | None = 0x1, stop_button: int | None = 0x1, start=None, stop=None,
                wait_timeout: float | None = None, limit: float = 600.0, safety=None,
                on_cycle: Callable[[RunLog, int], None] | None = None,
-               realtime_priority: int | None = 10, spin: float = SPIN) -> Recording:
+               realtime_priority: int | None = 10, spin: float = SPIN, clock=None) -> Recording:
     """Let a helper move the grip and record every sample.
 
     The plant runs with zero torque (``controller=None``) or under a controller that ignores
@@ -311,6 +316,8 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     limit : float
         Hard cap on the recording (s) when no other stop comes (bounds memory and a
         forgotten session); ``stop_reason`` is then ``"limit"``.
+    realtime_priority, spin, clock
+        As for :func:`run_replay`.
     """
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputError(f"duration must be a positive number of seconds or None, got {duration!r}")
@@ -319,7 +326,7 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"limit must be a positive number of seconds, got {limit!r}")
     ctrl = _make_record_controller(controller)
-    wrapped = _wrap_safety(plant, safety)
+    wrapped = _wrap_safety(plant, safety, clock)
     owns_wrapper = wrapped is not plant and wrapped is not safety
     plant = wrapped
     dt = float(plant.dt)
@@ -335,7 +342,7 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     n_wait_max = int(round(wait_timeout / dt)) if wait_timeout else None
     fk = _Fk()
     zero = np.zeros(3)
-    pacer = _Pacer(dt, plant.realtime, spin)
+    pacer = _Pacer(dt, plant.realtime, spin, clock)
     exc_out: BaseException | None = None
     samples = 0
     demo = None

@@ -48,6 +48,8 @@ _COLUMNS: dict[str, tuple[tuple[int, ...], Any, str, str]] = {
     "period": ((), np.float64, "s", "wall[k] - wall[k-1] (NaN in row 0)"),
     "overrun": ((), np.bool_, "1", "the cycle's work ended after the next deadline"),
     "compute": ((), np.float64, "s", "duration of the cycle's work (plant step, controller, log)"),
+    "late": ((), np.float64, "s", "start of the cycle minus its deadline t0 + slot dt (NaN in virtual time)"),
+    "slot": ((), np.int64, "1", "schedule slot of the cycle: its index plus the slots skipped before it"),
 }
 _TRUTH_COLUMNS: dict[str, tuple[tuple[int, ...], Any, str, str]] = {
     "truth_x": ((3,), np.float64, "m", "true position (simulated plants only)"),
@@ -103,6 +105,8 @@ class RunLog:
     period: np.ndarray
     overrun: np.ndarray
     compute: np.ndarray
+    late: np.ndarray
+    slot: np.ndarray
 
     def __init__(self, capacity: int, dt: float, realtime: bool, meta: dict | None = None) -> None:
         self.n = 0
@@ -151,20 +155,28 @@ class RunLog:
         """Boolean mask of the rows of one phase (for example :data:`PHASE_TRAJECTORY`)."""
         return self.phase[: self.n] == phase
 
-    def period_stats(self) -> dict[str, float]:
-        """Period statistics of the run, in seconds (``missed`` and ``cycles`` are counts).
+    def period_stats(self, late_fraction: float | None = None) -> dict[str, float]:
+        """Timing statistics of the run, in seconds (``missed``, ``skipped``, ``cycles`` counts).
 
-        ``error_*`` are statistics of ``|period - dt|`` over rows 1..n-1; ``missed`` counts
-        the cycles whose work ended after the next deadline. In virtual time the periods are
-        compute times, not a schedule, and ``missed`` is 0 by definition.
+        ``error_*`` are statistics of ``|period - dt|`` over rows 1..n-1. Deadlines come
+        from the schedule (cycle in slot ``j`` due at ``t0 + j dt``): ``missed`` counts the
+        cycles that started more than ``late_fraction`` of a period after their deadline
+        (default :data:`falconlfd.loop.LATE_FRACTION`) plus the slots skipped when the pacer
+        re-anchored (``skipped``); ``late_max`` is the largest lateness. ``missed_per_10k``
+        is per 10,000 scheduled slots. In virtual time there is no schedule: these are NaN.
         """
+        from ._realtime import LATE_FRACTION
+
+        frac = LATE_FRACTION if late_fraction is None else float(late_fraction)
         n = self.n
         per = self.period[1:n]
+        nan = math.nan
         out: dict[str, float] = {"cycles": float(n), "dt": self.dt, "realtime": float(self.realtime)}
         if per.size == 0:
-            return out | {k: math.nan for k in ("period_p50", "period_p99", "period_max", "error_p50",
-                                                "error_p99", "error_max", "compute_p50",
-                                                "compute_p99", "compute_max")} | {"missed": 0.0}
+            return out | {k: nan for k in ("period_p50", "period_p99", "period_max", "error_p50",
+                                           "error_p99", "error_max", "compute_p50", "compute_p99",
+                                           "compute_max", "late_max", "missed", "skipped", "slots",
+                                           "missed_per_10k")}
         err = np.abs(per - self.dt)
         comp = self.compute[:n]
         out.update(
@@ -174,8 +186,16 @@ class RunLog:
             error_max=float(err.max()),
             compute_p50=float(np.percentile(comp, 50)), compute_p99=float(np.percentile(comp, 99)),
             compute_max=float(comp.max()),
-            missed=float(np.count_nonzero(self.overrun[:n])) if self.realtime else 0.0,
         )
+        if self.realtime:
+            late = self.late[:n]
+            slots = int(self.slot[n - 1]) + 1
+            skipped = slots - n
+            missed = int(np.count_nonzero(late > frac * self.dt)) + skipped
+            out.update(late_max=float(np.nanmax(late)), skipped=float(skipped), slots=float(slots),
+                       missed=float(missed), missed_per_10k=1e4 * missed / slots)
+        else:
+            out.update(late_max=nan, skipped=nan, slots=nan, missed=nan, missed_per_10k=nan)
         return out
 
     # ---- files ---------------------------------------------------------------------------
