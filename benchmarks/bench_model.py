@@ -6,6 +6,8 @@ vectorised numpy path it falls back to (the one that runs without numba), in the
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from _harness import Row, per_call, verdict
@@ -43,6 +45,13 @@ def _one_point(rows: list[Row]) -> None:
     n_ik = per_call(lambda: kin._inverse_kinematics_numpy(p), number=300)
     n_j = per_call(lambda: kin._jacobian_numpy(p), number=300)
     n_jd = per_call(lambda: kin._jacobian_derivative_numpy(p, v), number=300)
+    if K.JIT:  # the same kernels run as plain Python (what FALCONLFD_JIT=0 or no numba runs)
+        p_ikj = per_call(lambda: K.ik_jac.py_func(x, y, z, qo, J), number=300)
+        p_fk = per_call(lambda: K.fk.py_func(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J), number=100)
+        rows.append(Row("model", "kernel IK + J, compiled vs plain Python", p_ikj / k_ikj, "x faster",
+                        f"compiled {k_ikj * US:.2f} us; plain Python {p_ikj * US:.1f} us"))
+        rows.append(Row("model", "kernel warm FK, compiled vs plain Python", p_fk / k_fk, "x faster",
+                        f"compiled {k_fk * US:.2f} us; plain Python {p_fk * US:.1f} us"))
     rows.append(Row("model", f"IK, public inverse_kinematics ({tag})", a_ik * US, "us/call",
                     f"numpy path {n_ik * US:.1f} us"))
     rows.append(Row("model", "J, public jacobian", a_j * US, "us/call",
@@ -87,7 +96,9 @@ def _batches(rows: list[Row]) -> None:
 
 
 def run() -> list[Row]:
-    rows: list[Row] = []
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    rows: list[Row] = [Row("model", "machine load (1-min average) when this area started", load, "tasks",
+                           f"{os.cpu_count()} cores; figures above ~1 task per core are contended")]
     _one_point(rows)
     _batches(rows)
     return rows

@@ -1,15 +1,19 @@
-"""Loop kernels: scalar kinematics for the 1 kHz loop, compiled with numba when available.
+"""Compiled kernels: kinematics and the model for the 1 kHz loop and the public fast path.
 
 These are the "fast private inner-loop versions" beside the checked public functions of
-:mod:`falconlfd.kinematics` (which are vectorised numpy and validate their input). The
-kernels do **no input checking**; callers own that. Outputs are written into caller-owned
-arrays (``out`` style), so a loop does not allocate.
+:mod:`falconlfd.kinematics` and :mod:`falconlfd.dynamics`. The scalar kernels (``ik_jac``,
+``fk`` ...) do **no input checking**; callers own that. The array kernels behind the public
+functions (``ik_point``, ``ik_batch`` ...) check finiteness and report any failure by their
+return value, and the public function then reruns its numpy path, which raises the error.
+Outputs are written into caller-owned arrays (``out`` style), so a loop does not allocate.
 
 Compilation: when numba is importable (the ``fast`` extra) and the environment variable
 ``FALCONLFD_JIT`` is not ``0``, every kernel is compiled with ``numba.njit(cache=True)``
 (the cache lives beside this file, so only the first run compiles). Otherwise the same
-functions run as plain Python, about 50 times slower but identical in result; the tests
-run both. This module imports numba, so the math core imports it lazily, on first use.
+functions run as plain Python, identical in result but much slower, and the public
+functions take their numpy path instead (``make bench`` measures all three; the README's
+"Benchmarks" section holds the one measured set of figures); the tests run both. This
+module imports numba, so the math core imports it lazily, on first use.
 """
 
 from __future__ import annotations

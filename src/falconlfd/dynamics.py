@@ -166,7 +166,7 @@ def gravity_vector(params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
     return np.array([0.0, params.g, 0.0])
 
 
-def link_gravity_basis(q, params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
+def link_gravity_basis(q: ArrayLike, params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
     """The vector :math:`[\\sin\\phi_i \\sin(q_i + \\varphi)]_i` that ``c_m`` multiplies."""
     q = np.asarray(q, dtype=float)
     return np.sin(np.asarray(params.phi)) * np.sin(q + params.varphi)
@@ -208,7 +208,8 @@ def _kin(p, v, fast: bool = True):
     return p, v, q, J, Jd
 
 
-def joint_torque(p, v, a, params: DynamicParameters = PAPER_PARAMETERS, f_ext=None) -> np.ndarray:
+def joint_torque(p: ArrayLike, v: ArrayLike, a: ArrayLike, params: DynamicParameters = PAPER_PARAMETERS,
+                 f_ext: ArrayLike | None = None) -> np.ndarray:
     """Inverse dynamics in joint space (paper eq. 2): the torque for motion (p, v, a).
 
     Parameters
@@ -284,8 +285,9 @@ def _cartesian_model_numpy(p, v, params: DynamicParameters = PAPER_PARAMETERS) -
     return CartesianModel(M_x, S_x, D_x, G_x)
 
 
-def cartesian_acceleration(p, v, tau, params: DynamicParameters = PAPER_PARAMETERS,
-                           f_ext=None) -> np.ndarray:
+def cartesian_acceleration(p: ArrayLike, v: ArrayLike, tau: ArrayLike,
+                           params: DynamicParameters = PAPER_PARAMETERS,
+                           f_ext: ArrayLike | None = None) -> np.ndarray:
     """Forward dynamics (paper eq. 4): the acceleration under torque ``tau`` (counts).
 
     Solves :math:`M_x \\ddot x = J^T\\tau - S_x \\dot x - D_x - G_x - F_{ext}` with the exact
@@ -300,7 +302,8 @@ def cartesian_acceleration(p, v, tau, params: DynamicParameters = PAPER_PARAMETE
     return np.linalg.solve(M_x, J.T @ tau - S_x @ v - D_x - G_x - f)
 
 
-def joint_regressor(p, v, a, params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
+def joint_regressor(p: ArrayLike, v: ArrayLike, a: ArrayLike,
+                    params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
     """Regressor ``Y`` (3, 5) with ``joint_torque(p, v, a) = Y @ theta`` (no external force).
 
     ``theta = (c_m, c_I, c_s, c_d, m)`` (:data:`PARAMETER_NAMES`); ``varphi``, ``phi`` and
@@ -318,7 +321,8 @@ def joint_regressor(p, v, a, params: DynamicParameters = PAPER_PARAMETERS) -> np
     return Y
 
 
-def cartesian_regressor(p, v, a, params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
+def cartesian_regressor(p: ArrayLike, v: ArrayLike, a: ArrayLike,
+                        params: DynamicParameters = PAPER_PARAMETERS) -> np.ndarray:
     """Regressor ``Y_x = J^T Y`` (3, 5) with ``M_x a + S_x v + D_x + G_x = Y_x @ theta``."""
     J = inverse_kinematics_and_jacobian(_check_vec(_as_points(p), "p"))[1]
     return J.T @ joint_regressor(p, v, a, params)

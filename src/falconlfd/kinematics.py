@@ -581,7 +581,7 @@ def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: flo
 
 # --------------------------------------------------------------------------------------
 # encoders and workspace
-def ticks_to_angles(ticks) -> np.ndarray:
+def ticks_to_angles(ticks: ArrayLike) -> np.ndarray:
     """Encoder counts to actuated angles (rad), FALCON.md section 5; any shape."""
     t = np.asarray(ticks)
     if not np.issubdtype(t.dtype, np.number):
@@ -589,7 +589,7 @@ def ticks_to_angles(ticks) -> np.ndarray:
     return _OFFSET_RAD + _RAD_PER_TICK * t.astype(float)
 
 
-def angles_to_ticks(q) -> np.ndarray:
+def angles_to_ticks(q: ArrayLike) -> np.ndarray:
     """Actuated angles (rad) to the nearest encoder counts (int64); any shape."""
     q = np.asarray(q, dtype=float)
     if not np.all(np.isfinite(q)):
@@ -600,7 +600,7 @@ def angles_to_ticks(q) -> np.ndarray:
 _MARGIN_DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
-def in_workspace(p, margin: float = 0.002) -> bool | np.ndarray:
+def in_workspace(p: ArrayLike, margin: float = 0.002) -> bool | np.ndarray:
     """Whether ``p`` is reachable with a safety margin.
 
     A point passes when it lies inside :data:`WORKSPACE_BOX` shrunk by ``margin`` and the

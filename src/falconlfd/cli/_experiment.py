@@ -32,7 +32,7 @@ def paper(
                                                   "[above 0, at most 1000 1/s].",
                                                   callback=bounded(0.0, 1000.0, "1/s", lo_open=True))]
     = None,
-    law: Annotated[str, typer.Option(help="Update law: consistent, or paper (eq. 14).")]
+    law: Annotated[str, typer.Option(help="Update law: consistent, or paper (eq. 15).")]
     = "consistent",
     quantize: Annotated[bool, typer.Option(
         help="The controllers read encoder ticks (quantised, as on the Falcon); --no-quantize: they read "

@@ -157,7 +157,7 @@ class TrackingController(_Measured):
         Whether gamma_hat is adapted (False: computed torque at ``gamma0``).
     law : {"consistent", "paper"}
         The update law: the one the Lyapunov proof supports (default) or the paper's
-        printed eq. (14).
+        printed eq. (15).
     dead_zone : float
         Continuous dead zone of the adaptation on |s| (m/s); 0 disables it (the form of
         the stability proof). See :data:`DEFAULT_DEAD_ZONE`.

@@ -21,7 +21,7 @@ computed in joint form with a single 3x3 solve:
            + J^{-T} (\hat m (\ddot x_r + g) - K_d s).
 
 The paper prints :math:`\tau = J^T[\dots]` (eq. 9), which contradicts its eq. (1) and (4),
-and the update law as :math:`-(1/k) s^T (\bar m \ddot x_d + g)` (eq. 14), which drops
+and the update law as :math:`-(1/k) s^T (\bar m \ddot x_d + g)` (eq. 15), which drops
 :math:`\bar m` on g and the :math:`-\Lambda\dot e` term; the latter is available as
 ``law = 1`` for comparison.
 
@@ -95,7 +95,7 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
     if adapt:
         if law == 0:  # consistent form (FALCON.md section 7)
             rate = -(m_bar / k) * (s[0] * xr_dd[0] + s[1] * (xr_dd[1] + g) + s[2] * xr_dd[2])
-        else:  # paper eq. (14) as printed
+        else:  # paper eq. (15) as printed
             rate = -(m_bar * (s[0] * xdd_d[0] + s[1] * xdd_d[1] + s[2] * xdd_d[2]) + g * s[1]) / k
         if dead_zone > 0.0:
             ns = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
