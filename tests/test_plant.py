@@ -145,3 +145,16 @@ def test_every_plant_passes_the_checker():
     for plant in (FalconSimulator(seed=0), SafePlant(FalconSimulator(seed=1)),
                   emulated_falcon(seed=0), SafePlant(emulated_falcon(seed=0, homed=True))):
         check_plant(plant)
+
+
+def test_the_real_time_wrapper_conforms_and_forwards():
+    from falconlfd.app._devices import RealtimeSim
+    from falconlfd.plant import RealTimePlant
+    from falconlfd.play.session import RealTime
+
+    assert RealtimeSim is RealTimePlant and RealTime is RealTimePlant  # one wrapper
+    sim = FalconSimulator(seed=0)
+    rt = RealTimePlant(sim)
+    assert rt.realtime and rt.unwrapped is sim and rt.dt == sim.dt
+    check_plant(rt, deterministic=True)  # real time in name only: the physics repeats for a seed
+    assert sim._closed

@@ -30,8 +30,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Reading", "Plant", "PlantBase", "check_plant", "PlantError", "LED_GREEN", "LED_BLUE", "LED_RED",
-           "LED_MASK"]
+__all__ = ["Reading", "Plant", "PlantBase", "RealTimePlant", "check_plant", "PlantError", "LED_GREEN",
+           "LED_BLUE", "LED_RED", "LED_MASK"]
 
 from .errors import FalconError
 
@@ -154,6 +154,39 @@ class PlantBase:
     def unwrapped(self):
         """This plant (a wrapper returns the plant it wraps, all the way down)."""
         return self
+
+
+class RealTimePlant(PlantBase):
+    """A virtual-time plant (the simulator, the MuJoCo Falcon) run in wall-clock time.
+
+    The loop paces a plant whose ``realtime`` is True, so a person can drive the simulated
+    grip (the app, play sessions); the physics and the readings (``truth`` included) are the
+    wrapped plant's. Every call is forwarded; :attr:`unwrapped` is the plant inside.
+    """
+
+    realtime = True
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.dt = float(plant.dt)
+        self.name = f"{plant.name} (real time)"
+
+    @property
+    def unwrapped(self) -> Plant:
+        inner = self.plant
+        return getattr(inner, "unwrapped", inner)
+
+    def reset(self, *, seed: int | None = None) -> Reading:
+        return self.plant.reset() if seed is None else self.plant.reset(seed=seed)
+
+    def step(self, tau, leds: int = 0) -> Reading:
+        return self.plant.step(tau, leds)
+
+    def write_zero(self, leds: int = 0) -> None:
+        self.plant.write_zero(leds)
+
+    def close(self) -> None:
+        self.plant.close()
 
 
 def check_plant(plant: Plant, steps: int = 20, *, seed: int = 0, deterministic: bool | None = None) -> None:

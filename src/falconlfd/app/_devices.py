@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..plant import RealTimePlant
 
 __all__ = ["DEVICES", "DeviceOptions", "RealtimeSim", "ScriptedHand", "OpenedDevice", "open_device",
            "HAND_LEAD"]
@@ -29,28 +30,8 @@ DEVICES = ("sim", "emulated", "usb", "mujoco")
 HAND_LEAD = 0.5
 
 
-class RealtimeSim:
-    """A virtual-time plant (the simulator) run in wall-clock time by the loop's pacer.
-
-    The loop paces a plant whose ``realtime`` is True; the simulator's physics is the same.
-    ``truth`` readings pass through, so the page can show the true payload.
-    """
-
-    realtime = True
-
-    def __init__(self, sim) -> None:
-        self.sim = sim
-        self.dt = float(sim.dt)
-        self.name = f"{sim.name} (real time)"
-
-    def reset(self):
-        return self.sim.reset()
-
-    def step(self, tau, leds: int = 0):
-        return self.sim.step(tau, leds)
-
-    def close(self) -> None:
-        self.sim.close()
+#: The simulator run in wall-clock time (the one wrapper of :mod:`falconlfd.plant`).
+RealtimeSim = RealTimePlant
 
 
 class ScriptedHand:

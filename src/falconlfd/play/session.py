@@ -59,6 +59,7 @@ import time
 from typing import Any
 
 from ..errors import InputError
+from ..plant import RealTimePlant
 from .engine import Item, PlayEngine, SessionClock
 from .events import InputEvent
 from .filters import FilterBank, FilterSettings
@@ -140,24 +141,8 @@ class _Toy:
         return f"toy of the running task ({self.mass:.0f} mass units)"
 
 
-class RealTime:
-    """A simulated plant that the loop paces in wall-clock time (a person can drive it)."""
-
-    realtime = True
-
-    def __init__(self, plant) -> None:
-        self.unwrapped = plant
-        self.dt = plant.dt
-        self.name = f"{plant.name} (real time)"
-
-    def reset(self):
-        return self.unwrapped.reset()
-
-    def step(self, tau, leds: int = 0):
-        return self.unwrapped.step(tau, leds)
-
-    def close(self) -> None:
-        self.unwrapped.close()
+#: A simulated plant that the loop paces in wall-clock time (a person can drive it).
+RealTime = RealTimePlant
 
 
 def _open_plant(kind: str, *, realtime: bool, seed: int, toy: _Toy, serial=None, firmware=None, notify=None):
