@@ -354,12 +354,14 @@ def record(
         hand_fn, buttons, _ = scripted_session(duration=dur, press_at=1.0, path=path, button=button or 1,
                                                lead=_LEAD, tail=_TAIL, seed=seed)
         p0 = hand_fn(0.0)
-        scripted = _LEAD + dur + (_TAIL if button else 0.0)  # the stop press ends it, if it is watched
-        if duration is not None and duration < _LEAD + dur:
+        # the scripted press comes 1 s after power-up; with --button 0 recording starts at once
+        reach_end = _LEAD + dur + (0.0 if button else 1.0)
+        scripted = reach_end + _TAIL if button else RECORD_LIMIT  # the stop press ends it, if watched
+        if duration is not None and duration < reach_end:
+            since = "the start press" if button else "the start"
             _say(f"note: --duration {duration:g} s ends the recording before the scripted reach does "
-                 f"(it ends {_LEAD + dur:g} s after the start press): the demonstration will be cut in "
-                 "motion")
-        run_end = min(duration, scripted) if duration is not None else (scripted if button else RECORD_LIMIT)
+                 f"(it ends {reach_end:g} s after {since}): the demonstration will be cut in motion")
+        run_end = min(duration, scripted) if duration is not None else scripted
     faults = _parse_faults(fault, run_end, "the start of the recording")
     limits = SafetyLimits(workspace_margin=None, speed=None, estop_buttons=0,
                           watchdog=0.02 if gravity else None, heartbeat=gravity and kind == "usb")

@@ -1,0 +1,101 @@
+"""Ctrl-C, SIGTERM and SIGHUP during `record` and `replay`, in real and virtual time, sent to a
+real `falconlfd` process: the partial run log and the demonstration so far stay readable by
+the CLI, the message says what was kept, the exit code follows the shell (130, 143, 129).
+
+The signal is sent once the process's status line shows the run under way; whenever it
+lands, the assertions hold (nothing here depends on the machine's speed)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from falconlfd.cli import main
+from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration
+from falconlfd.fitting import fit_trajectory
+from falconlfd.loop import RunLog
+from falconlfd.storage import journal_path_for, load_demonstration, save_trajectory
+
+_CLI = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def _run_and_signal(argv, sig, updates: int, timeout: float = 120.0):
+    """Start the CLI, wait for ``updates`` status-line updates, send ``sig``; (code, stdout, stderr)."""
+    p = subprocess.Popen([sys.executable, "-c", _CLI, *map(str, argv), "--status"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    err = bytearray()
+    seen = threading.Event()
+
+    def read():
+        while True:
+            b = p.stderr.read1(4096)
+            if not b:
+                break
+            err.extend(b)
+            if err.count(b"\r") >= updates:
+                seen.set()
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    try:
+        assert seen.wait(timeout), f"no status line: {bytes(err).decode(errors='replace')}"
+        p.send_signal(sig)
+        out = p.stdout.read()
+        p.wait(timeout)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    t.join(5)
+    return p.returncode, out.decode(), bytes(err).decode()
+
+
+@pytest.fixture(scope="module")
+def long_traj(tmp_path_factory):
+    """A slow 40 s trajectory, so a virtual-time replay is still running when the signal comes."""
+    d = tmp_path_factory.mktemp("sig")
+    reach = MinimumJerkReach((0.005, -0.03, 0.11), (0.0, 0.02, 0.13), 40.0, t_start=0.3, seed=1)
+    demo, _ = scripted_demonstration(reach, idle_before=0.3, idle_after=0.3, seed=2)
+    save_trajectory(fit_trajectory(demo, rest_to_rest=True), d / "long.h5", source=demo)
+    return d / "long.h5"
+
+
+@pytest.mark.parametrize("sig, code, name, realtime", [
+    (signal.SIGTERM, 143, "SIGTERM", False),
+    (signal.SIGINT, 130, "Ctrl-C", True),
+])
+def test_record_interrupted_keeps_the_demonstration_and_the_run_log(tmp_path, capsys, sig, code, name,
+                                                                    realtime):
+    demo, log = tmp_path / "d.h5", tmp_path / "l.h5"
+    argv = ["record", "--device", "emulated", "-o", demo, "--log", log, "--reach-duration", "60"]
+    # 3000 cycles: past the start press at 1 s
+    got, out, err = _run_and_signal(argv + (["--realtime"] if realtime else []), sig, updates=30)
+    assert got == code, err
+    assert f"interrupted ({name}): the " in err and f"samples so far in {demo}" in err
+    assert "the run log so far" in err and str(log) in err
+    assert "Traceback" not in err
+    d = load_demonstration(demo)
+    assert d.n_samples > 100 and not journal_path_for(demo).exists()
+    assert RunLog.load(log).meta["stop_reason"] == "interrupted"
+    assert main(["show", str(demo)]) == 0 and main(["show", str(log)]) == 0
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("sig, code, name, device", [
+    (signal.SIGHUP, 129, "SIGHUP", ["--device", "emulated", "--realtime"]),
+    (signal.SIGTERM, 143, "SIGTERM", ["--device", "sim"]),
+])
+def test_replay_interrupted_keeps_the_run_log(long_traj, tmp_path, capsys, sig, code, name, device):
+    out_log = tmp_path / "r.h5"
+    got, out, err = _run_and_signal(["replay", long_traj, "-o", out_log, *device], sig, updates=10)
+    assert got == code, err
+    assert f"interrupted ({name}): the run log so far (" in err and str(out_log) in err
+    assert "Traceback" not in err
+    log = RunLog.load(out_log)
+    assert log.n > 500 and log.meta["stop_reason"] == "interrupted"
+    assert main(["show", str(out_log)]) == 0
+    capsys.readouterr()
