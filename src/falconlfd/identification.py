@@ -45,11 +45,11 @@ from typing import Any
 
 import numpy as np
 
+from .demonstration import track_forward_kinematics
 from .dynamics import PAPER_PARAMETERS, DynamicParameters
 from .errors import FalconError, InputError
 from .geometry import GEOMETRY, HOME
 from .kinematics import (
-    forward_kinematics,
     in_workspace,
     inverse_kinematics_and_jacobian,
     jacobian_derivative,
@@ -338,10 +338,7 @@ def _prepare(t, ticks, tau, opts: FitOptions, g: float):
     idx = np.flatnonzero(keep)[:: opts.decimate]
     q, qd, qdd, tf, tt = qf[idx], qd[idx], qdd[idx], tf[idx], t[idx]
     # Cartesian state by warm-started forward kinematics, then v = J^-1 qd, a = J^-1 (qdd - Jd v)
-    x = np.empty_like(q)
-    guess = np.asarray(HOME, dtype=float)
-    for k in range(q.shape[0]):
-        x[k] = guess = forward_kinematics(q[k], guess)
+    x = track_forward_kinematics(q)  # the package's encoder tracker, from HOME
     _, J = inverse_kinematics_and_jacobian(x)
     v = np.linalg.solve(J, qd[..., None])[..., 0]
     Jd = jacobian_derivative(x, v)
