@@ -325,14 +325,20 @@ class MujocoFalcon(PlantBase):
         Seed of the encoder noise.
     start : array-like, shape (3,), optional
         Where :meth:`reset` places the effector (default mid-workspace).
+    f_ext : callable, optional
+        External Cartesian load ``f_ext(t, x, v) -> (3,)`` in counts/m, as
+        :class:`~falconlfd.sim.FalconSimulator`'s (an obstacle of :mod:`falconlfd.obstacles`):
+        the effector is pushed by ``-f_ext`` (1e-4 N per count/m), evaluated at every
+        physics step.
     """
 
     realtime = False
     name = "MuJoCo Falcon"
 
     def __init__(self, config: MujocoConfig | None = None, *, payload: Callable[[float], float] | None = None,
-                 seed: int | None = None, start=None) -> None:
+                 seed: int | None = None, start=None, f_ext: Callable | None = None) -> None:
         mujoco = _import_mujoco()
+        self._f_ext = f_ext
         self._mj = mujoco
         self.config = config or MujocoConfig()
         self.dt = float(self.config.dt)
@@ -407,7 +413,14 @@ class MujocoFalcon(PlantBase):
         t_mid = self.t + 0.5 * self.dt
         self.model.body_mass[self._eff] = self._eff_mass + float(self.payload(t_mid)) * _KG_PER_MASS_UNIT
         mj = self._mj
-        for _ in range(cfg.substeps):
+        h_phys = self.dt / cfg.substeps
+        for i in range(cfg.substeps):
+            if self._f_ext is not None:  # an obstacle: the force on the effector, N
+                d = self.data
+                x = d.qpos[self._free_q:self._free_q + 3]
+                v = d.qvel[self._free_v:self._free_v + 3]
+                d.xfrc_applied[self._eff, :3] = -NEWTON_METRES_PER_COUNT * np.asarray(
+                    self._f_ext(self.t + i * h_phys, x, v), dtype=float)
             mj.mj_step(self.model, self.data)
         self._k += 1
         if not np.all(np.isfinite(self.data.qpos)):

@@ -93,6 +93,7 @@ class TimeScale:
         self._from = self.rate
         self._to = self.rate
         self._u = 1.0  # ramp progress in [0, 1]; 1 = no ramp under way
+        self._ramp_now = self.ramp
 
     def _check_rate(self, rate: float) -> float:
         r = _positive("rate", rate)
@@ -117,21 +118,22 @@ class TimeScale:
         """Whether the replay stands still (rate exactly zero, held)."""
         return self.sigma == 0.0 and bool(self._holds)
 
-    def _retarget(self) -> None:
+    def _retarget(self, ramp: float | None = None) -> None:
         to = self.target
         if to == self._to:
             return
         self._from, self._to, self._u = self.sigma, to, 0.0
+        self._ramp_now = self.ramp if ramp is None else _positive("ramp", ramp)
 
-    def hold(self, name: str) -> None:
-        """Ask the replay to stop (ramp to zero); idempotent per ``name``."""
+    def hold(self, name: str, ramp: float | None = None) -> None:
+        """Ask the replay to stop (ramp to zero, over ``ramp`` s if given); idempotent per ``name``."""
         self._holds.add(str(name))
-        self._retarget()
+        self._retarget(ramp)
 
-    def release(self, name: str) -> None:
+    def release(self, name: str, ramp: float | None = None) -> None:
         """Withdraw the hold ``name`` (unknown names are ignored); resumes when none is left."""
         self._holds.discard(str(name))
-        self._retarget()
+        self._retarget(ramp)
 
     def set_rate(self, rate: float) -> None:
         """A new nominal rate, reached by a ramp (immediately effective if nothing holds)."""
@@ -153,11 +155,12 @@ class TimeScale:
             raise InputError(f"dt must be a non-negative finite time step, got {dt!r}")
         s_old = self.sigma
         if self._u < 1.0:
-            self._u = min(1.0, self._u + dt / self.ramp)
+            T = self._ramp_now
+            self._u = min(1.0, self._u + dt / T)
             u = self._u
             d = self._to - self._from
             self.sigma = self._from + d * u * u * (3.0 - 2.0 * u)
-            self.sigma_dot = d * 6.0 * u * (1.0 - u) / self.ramp
+            self.sigma_dot = d * 6.0 * u * (1.0 - u) / T
             if self._u >= 1.0:
                 self.sigma = self._to
                 self.sigma_dot = 0.0

@@ -14,6 +14,7 @@ from .controllers import (
     TrackingController,
     make_controller,
 )
+from .impedance import ImpedanceController
 
 __all__ = [
     "CONTROLLERS",
@@ -24,6 +25,7 @@ __all__ = [
     "ControllerError",
     "ControllerState",
     "GravityCompensation",
+    "ImpedanceController",
     "PDController",
     "TrackingController",
     "make_controller",

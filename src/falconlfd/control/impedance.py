@@ -1,0 +1,300 @@
+r"""Gentle on contact: the impedance mode of the adaptive controller.
+
+The paper's future work: "an impedance adaptive controller to reproduce smooth movements".
+:class:`ImpedanceController` is the adaptive tracking law (:mod:`falconlfd.control.laws`,
+unchanged) while the robot moves freely, and a compliant spring-damper about the reference
+when something blocks it:
+
+.. math::
+    F_c = \hat M_x \ddot x_d + S_x \dot x_d + \hat G_x + D_x(\dot x_d) - K_c e - B_c \dot e,
+    \qquad \tau = J^{-T} F_c
+
+(the model's feed-forward along the desired motion, with the payload estimate
+:math:`\hat m` frozen, plus a Cartesian spring :math:`K_c` and damper :math:`B_c`). The
+torque is the blend :math:`\tau = (1 - \alpha)\tau_{track} + \alpha\tau_c`, with
+:math:`\alpha` ramped between 0 (free) and 1 (contact) by the cubic smoothstep over
+``blend_time``.
+
+Contact, a state machine on the deviation :math:`\lVert e \rVert` (fake-clock testable:
+it counts the readings' own times):
+
+* **free -> contact** when :math:`\lVert e\rVert > e_{on}` for ``detect_time``: the payload
+  estimate freezes (it must not learn the obstacle as a toy) *at the value it had when the
+  deviation was last below* :math:`e_{on}/4` (what it learned from the obstacle while the
+  deviation grew is undone: pushed against a wall, the adaptive law would take the wall for
+  a heavier toy within the detection time), :math:`\alpha` ramps to 1 and
+  the replay's :class:`~falconlfd.timescale.TimeScale` is held (``"contact"``): the
+  reference ramps to a stop over ``pause_time``, so the spring stops winding up.
+* **giving way before contact is declared** (``soften``): while free,
+  :math:`\alpha \ge \beta((\lVert e\rVert - e_{on}/2)/(e_{on}/2))` (cubic smoothstep,
+  0 below :math:`e_{on}/2` = 1 mm, which free tracking with a toy barely reaches), and the
+  adaptation gain is scaled by :math:`1 - \alpha`: the law is already compliant, and the
+  estimate already slowed, by the time contact is declared.
+* **contact -> free** when :math:`\lVert e\rVert < e_{off}` for ``release_time`` (the
+  obstacle went away and the spring brought the grip back to the paused reference): the
+  hold is released (the replay resumes, ramping up), :math:`\alpha` ramps to 0, and the
+  estimate adapts again once :math:`\alpha` is back to 0.
+
+:math:`e_{on}` (2 mm) is about twice the largest deviation of free tracking in the paper's
+experiment with a 40 g toy added and removed (1.1 mm, ``make demo``), so a toy is not taken
+for an obstacle; a blocked reference moving at :math:`v` crosses it after :math:`e_{on}/v`.
+
+Stiffness and damping from the task (:meth:`ImpedanceController.for_task`). Free, the
+adaptive law is stiff (its feed-forward :math:`S_x \dot x_r` with :math:`\dot x_r = \dot
+x_d - \Lambda e` acts as a spring of some :math:`c_d J^T J \Lambda` ~ 150-450 N/m). At
+contact the deviation grows to at most :math:`e_c = e_{on} + v_{peak}(t_{detect} +
+t_{pause}/2)` before the reference stops, so :math:`K_c = F_c / e_c` bounds the spring's
+force at :math:`F_c` (``contact_force``, 0.5 N by default, well under the 2 N the issue
+allows beyond the task's own load), and :math:`B_c = 2\zeta\sqrt{K_c m_x}` makes it
+critically damped (:math:`\zeta = 1`) with the effector's Cartesian mass
+:math:`m_x \approx \lambda_{max}(\hat M_x)` at the task's start.
+
+Units: ``K_c`` in counts/m^2 (1 N/m = 1e4), ``B_c`` in count s/m^2, as the rest of the
+control package; the constructor takes N/m and N s/m.
+
+Passivity (docs/control.md, "Impedance mode"): with the reference paused
+(:math:`\dot x_d = \ddot x_d = 0`) and the gravity estimate right, the closed loop in
+contact has the storage :math:`V = \tfrac12 \dot x^T M_x \dot x + \tfrac12 e^T K_c e` with
+:math:`\dot V = \dot x^T F_{on} - \dot x^T (B_c + c_d J^T J)\dot x`: passive from the
+obstacle's force to the effector's velocity, so no environment that is passive itself (a
+hand, a table) can be driven unstable by it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import _kernels as K
+from ..dynamics import PAPER_PARAMETERS, DynamicParameters
+from ..errors import InputError
+from ..plant import Reading
+from ..units import NEWTON_METRES_PER_COUNT
+from .controllers import ControllerError, TrackingController
+
+__all__ = ["ImpedanceController", "impedance_step", "CONTACT", "FREE"]
+
+#: Contact states (``ImpedanceController.contact``).
+FREE, CONTACT = 0, 1
+#: N/m (or N s/m) to the control package's counts/m^2 (count s/m^2).
+_SI = 1.0 / NEWTON_METRES_PER_COUNT
+
+
+@K.jit
+def impedance_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, m_hat, Kc, Bc, eps, eps_c, e, tau):
+    """Compliant law into ``tau``: feed-forward along the desired motion, spring and damper.
+
+    ``tau = c_I (J xdd_d + Jd xd_d) + c_d J xd_d + c_m b(q) + c_s sigma
+    + J^-T (m_hat (xdd_d + g) - Kc e - Bc e_dot)``, with the friction compensation
+    ``sigma`` of the adaptive law's "blended" mode, its correction taken along the spring's
+    own pull ``-(Kc / Bc) e`` (so the spring is not left stuck in the drive's stiction
+    around the reference). Writes ``e``; returns False at a singular pose.
+    """
+    c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
+    f = np.empty(3)
+    for i in range(3):
+        e[i] = x[i] - x_d[i]
+        f[i] = m_hat * xdd_d[i] - Kc[i] * e[i] - Bc[i] * (v[i] - xd_d[i])
+    f[1] += m_hat * g
+    if not K.solve3T(J, f[0], f[1], f[2], tau):
+        return False
+    pull = np.empty(3)
+    for i in range(3):
+        pull[i] = -(Kc[i] / Bc[i]) * e[i] if Bc[i] > 0.0 else 0.0
+    for i in range(3):
+        jxdd = J[i, 0] * xdd_d[0] + J[i, 1] * xdd_d[1] + J[i, 2] * xdd_d[2]
+        jdxd = Jd[i, 0] * xd_d[0] + Jd[i, 1] * xd_d[1] + Jd[i, 2] * xd_d[2]
+        w = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
+        wc = J[i, 0] * pull[0] + J[i, 1] * pull[1] + J[i, 2] * pull[2]
+        sd = math.tanh(w / eps)
+        tau[i] += (c_I * (jxdd + jdxd) + c_d * w + c_m * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI])
+                   + c_s * (sd + (1.0 - abs(sd)) * math.tanh(wc / eps_c)))
+    return True
+
+
+def _smooth(u: float) -> float:
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    return u * u * (3.0 - 2.0 * u)
+
+
+class ImpedanceController(TrackingController):
+    """Adaptive tracking while free, a compliant spring-damper with frozen payload in contact.
+
+    Parameters
+    ----------
+    params : DynamicParameters
+        Nominal model (Table 1 by default).
+    time_scale : TimeScale, optional
+        The replay's clock (the one handed to :func:`falconlfd.loop.run_replay`); held under
+        ``"contact"`` while in contact. Without it the controller still turns compliant but
+        cannot stop the reference.
+    contact_stiffness, contact_damping : float
+        :math:`K_c` (N/m) and :math:`B_c` (N s/m) in contact; :meth:`for_task` derives them
+        from the task.
+    contact_deviation : float
+        :math:`e_{on}` (m): deviation that, held for ``detect_time``, means contact.
+    release_deviation : float
+        :math:`e_{off}` (m): deviation below which, held for ``release_time``, contact ended.
+    detect_time, release_time : float
+        Dwell times (s) of the two transitions.
+    blend_time : float
+        Duration (s) of the ramp of :math:`\\alpha` between the laws.
+    pause_time : float
+        Duration (s) of the replay's ramp to a stop (and back) through the time scale.
+    **options
+        The adaptive law's options (:class:`~falconlfd.control.TrackingController`).
+
+    Attributes
+    ----------
+    contact : int
+        :data:`FREE` or :data:`CONTACT`.
+    alpha : float
+        Blend weight of the compliant law in [0, 1].
+    frozen : bool
+        Whether the payload estimate is frozen.
+    events : list of (float, str)
+        Times (s, the readings' clock) of ``"contact"``, ``"release"``, ``"adapting"``.
+    """
+
+    name = "impedance"
+
+    def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, time_scale=None,
+                 contact_stiffness: float = 100.0, contact_damping: float = 10.0,
+                 contact_deviation: float = 0.002, release_deviation: float = 0.001,
+                 detect_time: float = 0.01, release_time: float = 0.1, blend_time: float = 0.08,
+                 pause_time: float = 0.08, soften: bool = True, **options) -> None:
+        super().__init__(params, **options)
+        for name, val in (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
+                          ("release_deviation", release_deviation), ("blend_time", blend_time),
+                          ("pause_time", pause_time)):
+            if not (math.isfinite(val) and val > 0):
+                raise InputError(f"{name} must be a positive number, got {val!r}")
+        for name, val in (("contact_damping", contact_damping), ("detect_time", detect_time),
+                          ("release_time", release_time)):
+            if not (math.isfinite(val) and val >= 0):
+                raise InputError(f"{name} must be a non-negative number, got {val!r}")
+        if release_deviation >= contact_deviation:
+            raise InputError(f"release_deviation ({release_deviation!r} m) must be below contact_deviation "
+                             f"({contact_deviation!r} m): the two thresholds are a hysteresis")
+        self.time_scale = time_scale
+        self.K_c = np.full(3, float(contact_stiffness) * _SI)
+        self.B_c = np.full(3, float(contact_damping) * _SI)
+        self.contact_deviation = float(contact_deviation)
+        self.release_deviation = float(release_deviation)
+        self.detect_time = float(detect_time)
+        self.release_time = float(release_time)
+        self.blend_time = float(blend_time)
+        self.pause_time = float(pause_time)
+        self.soften = bool(soften)
+        #: Below this deviation the estimate is remembered; at contact it is rolled back to it.
+        self.calm_deviation = 0.25 * self.contact_deviation
+        self._tau_c = np.empty(3)
+        self._e_c = np.empty(3)
+        self._init_contact()
+
+    @classmethod
+    def for_task(cls, trajectory, params: DynamicParameters = PAPER_PARAMETERS, *, contact_force: float = 0.5,
+                 zeta: float = 1.0, **options) -> ImpedanceController:
+        """An impedance controller with :math:`K_c, B_c` chosen from the task (module docstring).
+
+        ``contact_force`` (N) is the spring force allowed when the grip is blocked at the
+        deviation the task's peak speed builds before the reference stops.
+        """
+        if not (math.isfinite(contact_force) and contact_force > 0) or not (math.isfinite(zeta) and zeta > 0):
+            raise InputError(f"contact_force and zeta must be positive, got {contact_force!r}, {zeta!r}")
+        from ..kinematics import inverse_kinematics_and_jacobian
+
+        probe = cls(params, **options)
+        v_peak = float(trajectory.peak_speed)
+        e_c = probe.contact_deviation + v_peak * (probe.detect_time + 0.5 * probe.pause_time)
+        K_c = contact_force / e_c  # N/m
+        _, J = inverse_kinematics_and_jacobian(np.asarray(trajectory.start, dtype=float))
+        Mx = params.c_I * J.T @ J + (probe.gamma0 * probe.m_bar) * np.eye(3)  # model mass units
+        m_x = float(np.max(np.linalg.eigvalsh(Mx))) * NEWTON_METRES_PER_COUNT  # kg
+        B_c = 2.0 * zeta * math.sqrt(K_c * m_x)
+        ctl = cls(params, contact_stiffness=K_c, contact_damping=B_c, **options)
+        ctl.task = {"peak_speed": v_peak, "contact_deviation_bound": e_c, "contact_force": contact_force,
+                    "K_c_N_per_m": K_c, "B_c_Ns_per_m": B_c, "m_x_kg": m_x, "zeta": zeta}
+        return ctl
+
+    def _init_contact(self) -> None:
+        self.contact = FREE
+        self.alpha = 0.0
+        self.frozen = False
+        self._alpha_from = 0.0
+        self._alpha_to = 0.0
+        self._alpha_t0 = -math.inf
+        self._dwell_t0 = math.nan  # when the current threshold crossing began
+        self._gamma_calm = self.gamma_hat  # the estimate when the deviation was last small
+        self.events: list[tuple[float, str]] = []
+
+    def reset(self, reading: Reading) -> None:
+        super().reset(reading)
+        self._init_contact()
+        if self.time_scale is not None:
+            self.time_scale.release("contact")
+
+    def _set_alpha_target(self, t: float, target: float) -> None:
+        self._alpha_from, self._alpha_to, self._alpha_t0 = self.alpha, target, t
+
+    def _update_contact(self, t: float, dev: float) -> None:
+        if self.contact == FREE and dev <= self.calm_deviation:
+            self._gamma_calm = self.gamma_hat
+        if self.contact == FREE:
+            if dev > self.contact_deviation:
+                if self._dwell_t0 != self._dwell_t0:
+                    self._dwell_t0 = t
+                if t - self._dwell_t0 >= self.detect_time:
+                    self.contact = CONTACT
+                    self.frozen = True
+                    self.gamma_hat = self._gamma_calm  # undo what the obstacle taught it
+                    self._dwell_t0 = math.nan
+                    self._set_alpha_target(t, 1.0)
+                    if self.time_scale is not None:
+                        self.time_scale.hold("contact", self.pause_time)
+                    self.events.append((t, "contact"))
+            else:
+                self._dwell_t0 = math.nan
+        else:
+            if dev < self.release_deviation:
+                if self._dwell_t0 != self._dwell_t0:
+                    self._dwell_t0 = t
+                if t - self._dwell_t0 >= self.release_time:
+                    self.contact = FREE
+                    self._dwell_t0 = math.nan
+                    self._set_alpha_target(t, 0.0)
+                    if self.time_scale is not None:
+                        self.time_scale.release("contact", self.pause_time)
+                    self.events.append((t, "release"))
+            else:
+                self._dwell_t0 = math.nan
+        self.alpha = self._alpha_from + (self._alpha_to - self._alpha_from) * _smooth(
+            (t - self._alpha_t0) / self.blend_time)
+        if self.contact == FREE and self.soften:  # give way already while the deviation grows
+            e_s = 0.5 * self.contact_deviation
+            self.alpha = max(self.alpha, _smooth((dev - e_s) / (self.contact_deviation - e_s)))
+        if self.frozen and self.contact == FREE and self.alpha == 0.0:
+            self.frozen = False
+            self.events.append((t, "adapting"))
+
+    def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
+        adapt, k = self.adapt, self.k
+        self.adapt = adapt and not self.frozen and self.alpha < 1.0
+        if self.adapt and self.alpha > 0.0:
+            self.k = k / (1.0 - self.alpha)  # adapts less as it gives way
+        try:
+            tau = super().step(reading, x_d, xd_d, xdd_d)  # the adaptive law (estimate frozen in contact)
+        finally:
+            self.adapt, self.k = adapt, k
+        if self.alpha > 0.0:
+            if not impedance_step(self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P,
+                                  self.m_hat, self.K_c, self.B_c, self.friction_eps,
+                                  self.friction_eps, self._e_c, self._tau_c):
+                raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")
+            a = self.alpha
+            tau = (1.0 - a) * tau + a * self._tau_c
+            self.state.tau = tau
+        e = self.state.e
+        self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]))
+        return self.state.tau

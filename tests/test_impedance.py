@@ -1,0 +1,163 @@
+"""Impedance mode: free tracking unchanged, gentle and paused when blocked, estimate kept."""
+
+import math
+
+import numpy as np
+import pytest
+
+from falconlfd.control import ImpedanceController, make_controller
+from falconlfd.control.impedance import CONTACT, FREE
+from falconlfd.errors import InputError
+from falconlfd.loop import run_replay
+from falconlfd.obstacles import HeldPoint, Wall
+from falconlfd.sim import FalconSimulator, PayloadSchedule
+from falconlfd.timescale import TimeScale
+from falconlfd.trajectory import minimum_jerk_trajectory
+
+A = np.array([0.0, -0.03, 0.11])
+B = np.array([0.0, 0.03, 0.12])
+
+
+@pytest.fixture(scope="module")
+def reach():
+    return minimum_jerk_trajectory(A, B, 2.0)
+
+
+def test_free_of_contact_it_is_the_adaptive_law(reach):
+    logs = []
+    for name in ("adaptive", "impedance"):
+        ts = TimeScale()
+        ctl = ImpedanceController.for_task(reach, time_scale=ts) if name == "impedance" \
+            else make_controller("adaptive")
+        sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 0.5, 1.5), start=reach.start)
+        logs.append((ctl, run_replay(sim, ctl, reach, settle=0.2, time_scale=ts)))
+    (_, plain), (imp, log) = logs
+    assert imp.events == []  # a toy is not an obstacle
+    # identical torques while the deviation stays under half the contact threshold ...
+    dev = np.linalg.norm(plain.e, axis=1)
+    first = int(np.argmax(dev > 0.5 * imp.contact_deviation)) if np.any(dev > 0.5 * imp.contact_deviation) \
+        else plain.n
+    np.testing.assert_array_equal(log.tau[:first], plain.tau[:first])
+    # ... and free tracking no worse than 1.5 times the plain law's (the issue's target)
+    rms = [float(np.sqrt(np.mean(np.sum((lg.truth_x - lg.x_d) ** 2, 1)))) for lg in (plain, log)]
+    assert rms[1] <= 1.5 * rms[0]
+
+
+def _wall_at_middle(traj, t_off=math.inf):
+    d = (traj.end - traj.start) / np.linalg.norm(traj.end - traj.start)
+    return Wall(point=tuple(traj.x[traj.n_samples // 2]), normal=tuple(-d), stiffness=2000.0, damping=5.0,
+                t_off=t_off)
+
+
+def _blocked(traj, controller, ts, wall):
+    sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 0.2, None), start=traj.start, f_ext=wall)
+    sig = []
+    log = run_replay(sim, controller, traj, settle=0.3, time_scale=ts, max_duration=traj.duration + 6.0,
+                     on_cycle=lambda lg, k: sig.append(ts.sigma))
+    n = log.n
+    F = np.array([np.linalg.norm(wall.force(log.plant_t[k], log.truth_x[k], log.truth_v[k]))
+                  for k in range(n)])
+    return log, F, np.array(sig[:n])
+
+
+def test_blocked_mid_replay_pauses_gently_and_resumes_when_released(reach):
+    ts = TimeScale()
+    ctl = ImpedanceController.for_task(reach, time_scale=ts)
+    wall = _wall_at_middle(reach, t_off=2.5)  # the hand lets go at 2.5 s
+    log, F, sig = _blocked(reach, ctl, ts, wall)
+    t = log.plant_t
+    touch = float(t[np.flatnonzero(F > 0)[0]])
+    stop = float(t[np.flatnonzero((t >= touch) & (sig == 0.0))[0]])
+    assert stop - touch <= 0.2  # paused within 0.2 s of the first touch
+    assert F.max() < 2.0  # N, beyond the toy, which the controller carries
+    assert [e for _, e in ctl.events] == ["contact", "release", "adapting"]
+    m_before = float(np.mean(log.m_hat[(t > touch - 0.2) & (t < touch)]))
+    t_contact = ctl.events[0][0]
+    # from the moment contact is declared (the estimate rolled back, then frozen) to the end
+    after = t >= t_contact + 0.002
+    m_true = 486.0 + 400.0  # the effector and the 40 g toy
+    assert abs(m_before - m_true) < 0.1 * m_true
+    assert np.max(np.abs(log.m_hat[after] - m_true)) < 0.1 * m_true
+    assert log.meta["stop_reason"] == "completed"
+    np.testing.assert_allclose(log.x_d[-1], reach.end, atol=1e-12)  # the replay went on to the end
+    assert np.linalg.norm(log.truth_x[-1] - reach.end) < 2e-3
+
+
+def test_the_plain_law_pushes_harder(reach):
+    ts = TimeScale()
+    wall = _wall_at_middle(reach, t_off=2.5)
+    _, F_plain, _ = _blocked(reach, make_controller("adaptive"), ts, wall)
+    ts2 = TimeScale()
+    _, F_imp, _ = _blocked(reach, ImpedanceController.for_task(reach, time_scale=ts2), ts2, wall)
+    assert F_plain.max() > 1.5 * F_imp.max()
+
+
+def test_contact_state_machine_on_a_fake_clock():
+    ts = TimeScale()
+    ctl = ImpedanceController(time_scale=ts, detect_time=0.01, release_time=0.1, blend_time=0.05)
+    ctl.gamma_hat = 0.4
+    t = 0.0
+    for _ in range(5):
+        ctl._update_contact(t, 0.0001)
+        t += 0.001
+    ctl.gamma_hat = 0.9  # what an obstacle would teach the estimate while the deviation grows
+    for _ in range(9):  # 8 ms above the threshold: not yet
+        ctl._update_contact(t, 0.003)
+        t += 0.001
+    assert ctl.contact == FREE
+    for _ in range(5):
+        ctl._update_contact(t, 0.003)
+        t += 0.001
+    assert ctl.contact == CONTACT and ctl.frozen and "contact" in ts.holds
+    assert ctl.gamma_hat == 0.4  # rolled back to the calm value
+    for _ in range(200):
+        ctl._update_contact(t, 0.0015)  # between the thresholds: stays in contact
+        t += 0.001
+    assert ctl.contact == CONTACT and ctl.alpha == 1.0
+    for _ in range(102):
+        ctl._update_contact(t, 0.0005)
+        t += 0.001
+    assert ctl.contact == FREE and not ts.holds
+    for _ in range(60):
+        ctl._update_contact(t, 0.0005)
+        t += 0.001
+    assert ctl.alpha == 0.0 and not ctl.frozen
+
+
+def test_gains_from_the_task(reach):
+    ctl = ImpedanceController.for_task(reach, contact_force=0.5)
+    e_c = ctl.contact_deviation + reach.peak_speed * (ctl.detect_time + 0.5 * ctl.pause_time)
+    assert ctl.task["K_c_N_per_m"] == pytest.approx(0.5 / e_c)
+    np.testing.assert_allclose(ctl.K_c, 0.5 / e_c * 1e4)
+    slow = ImpedanceController.for_task(minimum_jerk_trajectory(A, B, 6.0))
+    assert slow.task["K_c_N_per_m"] > ctl.task["K_c_N_per_m"]  # slower task: stiffer in contact
+    with pytest.raises(InputError, match="hysteresis"):
+        ImpedanceController(contact_deviation=0.001, release_deviation=0.002)
+
+
+def test_obstacles_push_only_from_their_side():
+    w = Wall(point=(0.0, 0.0, 0.1), normal=(0.0, 0.0, 2.0), stiffness=1000.0, damping=0.0)
+    np.testing.assert_array_equal(w.force(0.0, [0, 0, 0.101], [0, 0, 0]), 0.0)
+    np.testing.assert_allclose(w.force(0.0, [0, 0, 0.099], [0, 0, 0]), [0, 0, 1.0])
+    np.testing.assert_allclose(w(0.0, [0, 0, 0.099], [0, 0, 0]), [0, 0, -1e4])  # plant load, counts/m
+    damped = Wall(point=(0.0, 0.0, 0.1), normal=(0.0, 0.0, 1.0), stiffness=1000.0, damping=100.0)
+    assert np.all(damped.force(0.0, [0, 0, 0.0999], [0, 0, 1.0]) == 0.0)  # leaving fast: never pulls
+    h = HeldPoint(point=(0.0, 0.0, 0.1), stiffness=100.0, damping=0.0, t_on=1.0, t_off=2.0)
+    np.testing.assert_array_equal(h.force(0.5, [0.01, 0, 0.1], [0, 0, 0]), 0.0)
+    np.testing.assert_allclose(h.force(1.5, [0.01, 0, 0.1], [0, 0, 0]), [-1.0, 0, 0])
+    with pytest.raises(InputError, match="normal"):
+        Wall(point=(0, 0, 0.1), normal=(0, 0, 0))
+
+
+def test_a_wall_stops_the_mujoco_falcon():
+    pytest.importorskip("mujoco")
+    from falconlfd.mujoco_plant import MujocoFalcon
+
+    # no torque: the grip falls (gravity along -y) onto a floor 5 mm below
+    floor = Wall(point=(0.0, -0.005, 0.11), normal=(0.0, 1.0, 0.0), stiffness=3000.0, damping=10.0)
+    plant = MujocoFalcon(start=(0.0, 0.0, 0.11), f_ext=floor)
+    plant.reset()
+    for _ in range(600):
+        r = plant.step(np.zeros(3))
+    y = float(r.truth["x"][1])
+    assert -0.0065 < y < -0.005  # resting on the floor, pressed in by the weight only
