@@ -318,8 +318,8 @@ def test_garbage_stream_cannot_hang_an_exchange():
         dev.step(np.array([300.0, 300.0, 300.0]))
     assert dev.link.commands[-1].zero
     assert clock.now() == t_before  # no time passed: the bound is the bytes, not a deadline
-    # attempt a (1-based) owes a replies: it reads (a + junk_packets) packets' worth of bytes
-    budget = sum((a + dev.junk_packets) * P.PACKET_SIZE for a in range(1, dev.retries + 2))
+    # each attempt waits for one packet: it reads (1 + junk_packets) packets' worth of bytes
+    budget = (dev.retries + 1) * (1 + dev.junk_packets) * P.PACKET_SIZE
     assert sum(reads) == budget
     assert len(reads) <= budget // P.PACKET_SIZE
 
@@ -346,8 +346,8 @@ def test_packet_flood_after_a_resend_cannot_hang_an_exchange():
     link.read = _guarded(read, limit=20)  # a handful of reads, whatever the flood
     r = dev.step(np.array([5.0, 5.0, 5.0]))
     assert r.ticks == (1, 2, 3)
-    # the two replies owed after the re-send, and the one packet the host held already
-    assert dev.stats.missed == 1 and dev.stats.stale == 2
+    # the re-send's reply, and the one packet the host held already behind it
+    assert dev.stats.missed == 1 and dev.stats.stale == 1
 
 
 def test_usb_error_in_an_exchange_sends_zero():
@@ -376,3 +376,75 @@ def test_refused_command_replaces_the_previous_one_with_zero(tau):
     with pytest.raises((ValueError, IndexError)):
         dev.step(np.array(tau))
     assert dev.link.commands[-1].zero
+
+
+def _fresh(dev):
+    """The encoder counts of the newest reply the emulated device sent."""
+    return tuple(int(v) for v in dev.link._reading.ticks)
+
+
+def test_a_late_reply_does_not_leave_the_readings_behind():
+    # the driver used to take the oldest buffered packet: after one late reply every later
+    # reading was one exchange old, for good. It keeps the newest and counts the lag
+    dev = _ready()
+    for _ in range(3):
+        dev.step(np.array([40.0, -30.0, 20.0]))
+    dev.link.inject("late", n=1)  # virtual time: it arrives after the next command
+    r = dev.step(np.array([40.0, -30.0, 20.0]))
+    assert r.ticks == _fresh(dev)
+    assert dev.stats.stale == 1 and dev.stats.lagged == 1 and dev.stats.missed == 1
+    for _ in range(20):  # the grip moves under the torque: a reading one exchange old would differ
+        r = dev.step(np.array([400.0, -300.0, 200.0]))
+        assert r.ticks == _fresh(dev)
+    assert dev.stats.stale == 1 and dev.stats.lost == 0
+
+
+def test_late_replies_in_real_time_on_a_fake_clock():
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock,
+                          link_options={"reply_latency": 0.0002})
+    dev.reset()
+    dev.step(np.zeros(3))
+    # 1 ms late: within the 1.5 ms reply timeout, no re-send
+    dev.link.inject("late", delay=0.001)
+    t0 = clock.now()
+    r = dev.step(np.array([100.0, 0.0, 0.0]))
+    assert clock.now() - t0 == pytest.approx(0.0012, abs=1e-9) and dev.stats.missed == 0
+    assert r.ticks == _fresh(dev)
+    # 2.5 ms late: the command is re-sent at 1.5 ms; the late reply and the re-send's come
+    # together (nothing overtakes a late reply on the wire), 2.7 ms after the first send
+    dev.link.inject("late", delay=0.0025)
+    t0 = clock.now()
+    r = dev.step(np.array([100.0, 0.0, 0.0]))
+    assert clock.now() - t0 == pytest.approx(0.0027, abs=1e-9)
+    assert dev.stats.missed == 1 and dev.stats.stale == 1 and r.ticks == _fresh(dev)
+    for _ in range(5):
+        assert dev.step(np.array([100.0, 0.0, 0.0])).ticks == _fresh(dev)
+    assert dev.stats.stale == 1 and dev.stats.lost == 0
+
+
+def test_firmware_answer_may_take_a_second_after_the_upload():
+    # libnifalcon polls for about 1 s after an upload; the driver used to give up after 50 ms
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, realtime=True, homed=True, clock=clock,
+                          hand=lambda t: np.array([0.0, 0.0, 0.11]))  # a hand holds the grip meanwhile
+    link = dev.link
+    boot = link._boot
+
+    def slow_boot():
+        boot()
+        link.stalled = True  # the firmware starts answering 0.6 s after it boots
+        t_ready = clock.now() + 0.6
+        real_read = link.read
+
+        def read(n, timeout):
+            if link.stalled and clock.now() + timeout >= t_ready:
+                link.stalled = False
+            return real_read(n, timeout)
+
+        link.read = read
+
+    link._boot = slow_boot
+    dev.reset()
+    assert link.mode == "firmware" and link.uploads == 1
+    assert clock.now() >= 0.6

@@ -146,7 +146,9 @@ def test_controller_error_propagates_after_zero_torque():
     with pytest.raises(RuntimeError, match="boom") as exc:
         run_replay(dev, ctrl, line(HOME, B))
     assert dev.link.commands[-1].zero
-    assert exc.value.run_log.n == 19
+    log = exc.value.run_log
+    assert log.n == 20 and log.meta["failed_cycle"] == 19  # the failing cycle's row is kept
+    assert np.all(np.isfinite(log.ticks[19])) and np.isnan(log.tau[19]).all()
     assert exc.value.run_log.meta["stop_reason"] == "error: RuntimeError"
 
 

@@ -60,7 +60,7 @@ def assert_zero_after_stop(link, max_tail=2):
 
 def device(**kw):
     kw.setdefault("homed", True)
-    return emulated_falcon(seed=0, reply_timeout=0.002, **kw)
+    return emulated_falcon(seed=0, **kw)
 
 
 def test_conformance_wrapped():
@@ -158,8 +158,51 @@ def test_watchdog_in_a_real_time_loop():
         run_replay(dev, Constant([150.0, 150.0, 150.0]), line(HOME, HOME, T=0.3),
                    safety=SafetyLimits(watchdog=0.01), on_cycle=stall, clock=clock)
     assert exc.value.trigger == "watchdog"
-    assert exc.value.run_log.n == 41
+    log = exc.value.run_log
+    # the log keeps the cycle that tripped: row 41, 30 ms after row 40, in slot 70
+    assert log.n == 42 and log.meta["failed_cycle"] == 41
+    assert log.period[41] == pytest.approx(0.030, abs=1e-12)
+    assert log.slot[41] == 70 and np.isnan(log.tau[41]).all()
+    assert log.period_stats()["skipped"] == 29
     assert_zero_after_stop(dev.link)
+
+
+def test_the_timing_budget_is_one_and_checked():
+    # a reply timeout that, with its retries, outlasts the watchdog: no re-send could save a
+    # cycle (it used to be 10 ms against 5 ms)
+    with pytest.raises(InputError, match=r"timing budget.*3 attempts of 2\.0 ms.*6\.0 ms.*5\.0 ms watchdog"):
+        SafePlant(emulated_falcon(seed=0, realtime=True, reply_timeout=0.002), SafetyLimits())
+    b = SafePlant(emulated_falcon(seed=0, realtime=True), SafetyLimits()).budget
+    assert b == {"reply_timeout": 0.0015, "retries": 2.0, "exchange_max": pytest.approx(0.0045),
+                 "watchdog": 0.005, "heartbeat": 0.01, "margin": pytest.approx(0.0005)}
+    assert SafePlant(emulated_falcon(seed=0), SafetyLimits()).budget is None  # virtual time: no watchdog
+
+
+def test_one_lost_packet_does_not_end_a_real_time_replay():
+    # a dropped reply and a corrupted one in a real-time replay under the default limits: each
+    # costs one re-send (1.5 ms on the wire's clock), the watchdog holds, the run completes
+    clock = FakeClock()
+    dev = device(realtime=True, clock=clock, link_options={"reply_latency": 0.0002})
+
+    def faults(log, k):
+        if k == 100:
+            dev.link.inject("drop")
+        if k == 200:
+            dev.link.inject("corrupt", mode="nibble")
+
+    log = run_replay(dev, make_controller("adaptive"), line(HOME, (0.0, 0.01, 0.115), T=0.4),
+                     safety=SafetyLimits(), on_cycle=faults, clock=clock)
+    assert log.meta["stop_reason"] == "completed"
+    assert log.retries[101] == 1 and log.retries[201] == 1 and log.retries.sum() == 2
+    assert log.meta["link_missed"] == 2
+    # the re-sent cycle took one reply timeout more: 1.5 + 0.2 ms of wire time; the next one
+    # waited up to a reply timeout for the dropped reply (it might have been late), then
+    # counted it lost; the corrupted reply did arrive (broken), so it is re-sent at once
+    assert log.period[102] == pytest.approx(0.0017, abs=1e-9)
+    assert log.period[103] == pytest.approx(0.0015, abs=1e-9) and log.lost[102] == 1
+    assert log.period[202] == pytest.approx(0.0010, abs=1e-9)  # re-sent at once: 0.4 ms of wire time
+    st = log.period_stats()
+    assert st["retries"] == 2 and st["lost"] == 1 and st["period_max"] < 0.005
 
 
 def test_heartbeat_stops_a_loop_that_hangs():

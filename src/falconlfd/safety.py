@@ -55,7 +55,7 @@ from .plant import LED_RED, Plant, PlantBase, PlantError, Reading
 from .tracker import EncoderTracker
 from .units import FIRMWARE_LIMIT
 
-__all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS"]
+__all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS", "timing_budget"]
 
 #: Names of the triggers a :class:`SafetyStop` can carry.
 TRIGGERS = ("torque", "watchdog", "workspace", "speed", "estop", "homing", "controller", "plant",
@@ -154,6 +154,42 @@ class SafetyLimits:
         return replace(self, **changes)
 
 
+def timing_budget(plant, limits: SafetyLimits) -> dict[str, float] | None:
+    """The timing budget of a real-time device under ``limits``, checked (docs/hardware.md).
+
+    A lost or corrupted reply costs one attempt of ``reply_timeout`` before the command is
+    re-sent, up to ``retries`` times. The cycle after the slowest exchange that still
+    succeeds starts at most ``(retries + 1) * reply_timeout`` (plus the cycle's work)
+    after the one before it, so that must stay below the watchdog, or no re-send could
+    ever save a cycle: the watchdog would stop the run first. The heartbeat stops the
+    motors after ``2 * watchdog`` without any cycle.
+
+    Returns ``None`` for a plant without a reply timeout (the simulator) or without a
+    watchdog; else ``{"reply_timeout", "retries", "exchange_max", "watchdog", "heartbeat",
+    "margin"}`` (s, ``retries`` a count).
+
+    Raises
+    ------
+    InputError
+        If ``(retries + 1) * reply_timeout >= watchdog``.
+    """
+    unwrapped = getattr(plant, "unwrapped", plant)
+    reply = getattr(unwrapped, "reply_timeout", None)
+    retries = getattr(unwrapped, "retries", None)
+    wd = limits.watchdog
+    if reply is None or retries is None or wd is None or not getattr(plant, "realtime", False):
+        return None
+    worst = (int(retries) + 1) * float(reply)
+    if worst >= wd:
+        raise InputError(
+            f"{plant.name}: the timing budget does not hold: {int(retries) + 1} attempts of "
+            f"{float(reply) * 1e3:.1f} ms (reply_timeout, retries {int(retries)}) take {worst * 1e3:.1f} ms, "
+            f"not less than the {wd * 1e3:.1f} ms watchdog, so a lost packet would stop the run "
+            "before its re-send could answer; shorten reply_timeout, lower retries or raise the watchdog")
+    return {"reply_timeout": float(reply), "retries": float(retries), "exchange_max": worst,
+            "watchdog": float(wd), "heartbeat": 2.0 * float(wd), "margin": float(wd) - worst}
+
+
 class SafePlant(PlantBase):
     """A plant wrapped in the safety layer; implements :class:`~falconlfd.plant.Plant`.
 
@@ -193,6 +229,8 @@ class SafePlant(PlantBase):
         self.latched: SafetyStop | None = _latch_of(plant)
         self.clock = as_clock(clock)
         self._clock = self.clock.now
+        self.budget = timing_budget(plant, self.limits)
+        self.last_reading: Reading | None = None  # the reading of the last step (also one that tripped)
         self._last: float | None = None
         self._zero = np.zeros(3)
         self._tau = np.zeros(3)
@@ -239,6 +277,7 @@ class SafePlant(PlantBase):
 
     def step(self, tau, leds: int = 0) -> Reading:
         """Check, clamp and forward one command; check the reading that comes back."""
+        self.last_reading = None
         if self.latched is not None:
             self._write_zero_quietly()
             raise SafetyStop(self.latched.trigger, "stop latched earlier; call rearm() to continue")
@@ -276,6 +315,7 @@ class SafePlant(PlantBase):
                 self._latch(SafetyStop("plant", f"{type(exc).__name__}: {exc}"))
                 self._write_zero_quietly(exc)
                 raise
+        self.last_reading = r
         self._check_reading(r)
         self._running = True
         return r

@@ -400,50 +400,54 @@ class FalconDevice(PlantBase):
         except OSError as exc:
             raise TransportError(f"{self.name}: write failed ({exc})") from exc
 
-    def _collect(self, timeout: float) -> tuple[bytes | None, int]:
-        """Read the replies owed (``self._owed``) within ``timeout`` (s); keep the newest.
+    def _collect(self, timeout: float, need: int = 1) -> tuple[bytes | None, int]:
+        """Read until ``need`` valid packets came, within ``timeout`` (s); keep the newest.
 
         Returns ``(newest packet or None, valid packets read)``. Bounded in time (the
-        deadline on ``self.clock``) and in bytes (the owed packets plus ``junk_packets``
+        deadline on ``self.clock``) and in bytes (``need`` packets plus ``junk_packets``
         packets' worth): a link that streams garbage, or floods packets, ends the attempt
         after a fixed number of reads. An empty read ends it too: a transport returns
-        nothing only after waiting its timeout. At least one read is made."""
+        nothing only after waiting its timeout. Every packet read, valid or malformed, is
+        one reply fewer owed (``self._owed``)."""
         reader = self._reader
         link = self.link
-        owed = self._owed if self._owed > 0 else 1
-        if not len(reader) and owed == 1:  # the usual case: one whole packet in one read
+        if not len(reader) and need == 1:  # the usual case: one whole packet in one read
             chunk = link.read(PACKET_SIZE, timeout)
             if len(chunk) == PACKET_SIZE and is_packet(chunk):
-                self._owed -= 1
+                self._owed = max(0, self._owed - 1)
                 return chunk, 1
             if not chunk:
                 return None, 0
             reader.feed(chunk)
-            budget = (owed + self.junk_packets) * PACKET_SIZE - len(chunk)
+            budget = (need + self.junk_packets) * PACKET_SIZE - len(chunk)
         else:
-            budget = (owed + self.junk_packets) * PACKET_SIZE
+            budget = (need + self.junk_packets) * PACKET_SIZE
         clock = self.clock
         deadline = clock.now() + timeout
         newest = None
         got = 0
+        bad = reader.malformed
+        owed = self._owed
         while True:
             p = reader.pop()
             while p is not None:
                 newest = p
                 got += 1
-                self._owed -= 1
                 p = reader.pop()
-            if self._owed <= 0 or budget <= 0:
+            if got >= need or budget <= 0:
                 break
+            if got + reader.malformed - bad >= owed:  # every reply owed came, some broken:
+                break  # nothing more will come; re-send now rather than wait out the timeout
             remaining = deadline - clock.now()
             if remaining <= 0:
                 break
-            want = min(self._owed * PACKET_SIZE - len(reader), budget)
+            want = min((need - got) * PACKET_SIZE - len(reader), budget)
             chunk = link.read(want if want > 0 else PACKET_SIZE, remaining)
             if not chunk:
                 break
             budget -= len(chunk)
             reader.feed(chunk)
+        self._owed = max(0, self._owed - got - (reader.malformed - bad))
         stats = self.stats
         stats.malformed = reader.malformed
         stats.junk = reader.junk
@@ -480,14 +484,24 @@ class FalconDevice(PlantBase):
             if old is not None:
                 stats.stale += n_old
                 stats.lagged += 1
+            # the device answers every command once, in order: the replies still owed from
+            # earlier cycles (their re-sends) come before this one's, so wait for all of them
+            need = self._owed + 1
             sent = 0
+            got = 0
+            p = None
             while True:
                 self._write_raw(packet)
                 sent += 1
                 stats.exchanges += 1
                 self._owed += 1
-                p, got = self._collect(self.reply_timeout)
-                if p is not None:
+                newest, n_got = self._collect(self.reply_timeout, max(1, need - got))
+                got += n_got
+                if newest is not None:
+                    p = newest
+                if got >= need or (p is not None and sent == 1):
+                    break
+                if p is not None:  # a re-send answered, older replies still owed: take it
                     break
                 stats.missed += 1
                 if sent > self.retries:
@@ -501,12 +515,12 @@ class FalconDevice(PlantBase):
                 stats.stale += got - 1
                 stats.lagged += 1
             if sent == 1 and self._owed > 0:
-                # this attempt waited its whole timeout for replies owed from an earlier cycle
-                # (its re-sends): they were lost on the wire
+                # the first attempt waited its whole timeout for replies owed from an earlier
+                # cycle (its re-sends) and took the newest there: the others were lost
                 stats.lost += self._owed
                 self._owed = 0
-            # after a re-send of this cycle the replies still owed may come yet: the next
-            # exchange waits for them and keeps the newest
+            # after a re-send of this cycle its reply may still come: the next exchange
+            # waits for it and keeps the newest
         except DeviceDisconnectedError as exc:
             raise DeviceDisconnectedError(
                 f"{self.name} is disconnected (unplugged, powered off or reset): {exc}; zero torque "

@@ -108,6 +108,65 @@ def _log_state(log: RunLog, k: int, st) -> None:
     log.m_hat[k] = st.m_hat
 
 
+class _LinkCounter:
+    """Per-cycle differences of a device's link counters (:class:`falconlfd.device.LinkStats`)
+    into the log's ``retries``, ``stale``, ``lost`` columns; nothing for a plant without a link."""
+
+    __slots__ = ("lost", "missed", "stale", "stats")
+
+    def __init__(self, plant) -> None:
+        inner = getattr(plant, "unwrapped", plant)
+        stats = getattr(inner, "stats", None)
+        self.stats = stats if all(hasattr(stats, a) for a in ("missed", "stale", "lost")) else None
+        self.mark()
+
+    def mark(self) -> None:
+        s = self.stats
+        if s is not None:
+            self.missed, self.stale, self.lost = s.missed, s.stale, s.lost
+        else:
+            self.missed = self.stale = self.lost = 0
+
+    def row(self, log: RunLog, k: int) -> None:
+        s = self.stats
+        if s is None:
+            return
+        m, st, lo = s.missed, s.stale, s.lost
+        log.retries[k] = m - self.missed
+        log.stale[k] = st - self.stale
+        log.lost[k] = lo - self.lost
+        self.missed, self.stale, self.lost = m, st, lo
+
+    def totals(self, meta: dict) -> None:
+        s = self.stats
+        if s is not None:
+            for name in ("exchanges", "replies", "missed", "stale", "lagged", "lost", "malformed", "junk"):
+                if hasattr(s, name):
+                    meta[f"link_{name}"] = int(getattr(s, name))
+
+
+def _fail_cycle(log: RunLog, k: int, now: int, prev: int, pacer: _Pacer, link: _LinkCounter,
+                reading: Reading | None, phase: int) -> None:
+    """Keep row ``k`` of a cycle that raised (a safety stop, a device failure, an error):
+    its timing (the gap that tripped a watchdog shows in ``period``), its link counts and
+    the reading if one came back; the rest stays NaN. ``meta["failed_cycle"] = k``."""
+    if log.n > k or k >= log._capacity:  # the row is complete already (on_cycle raised)
+        return
+    log.phase[k] = phase
+    if reading is not None:
+        _log_reading(log, k, reading)
+    link.row(log, k)
+    log.wall[k] = (now - pacer.t0) * 1e-9
+    if k:
+        log.period[k] = (now - prev) * 1e-9
+    log.slot[k] = pacer.slot
+    if pacer.realtime:
+        log.late[k] = (now - pacer.deadline) * 1e-9
+    log.compute[k] = (pacer.clock.now_ns() - now) * 1e-9
+    log.n = k + 1
+    log.meta["failed_cycle"] = k
+
+
 def _end_cycle(log: RunLog, k: int, now: int, prev: int, pacer: _Pacer,
                on_cycle: Callable[[RunLog, int], None] | None) -> None:
     """Close row ``k``: its timing columns, then ``log.n = k + 1``, then ``on_cycle(log, k)``.

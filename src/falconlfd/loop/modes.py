@@ -21,7 +21,9 @@ from ._run import (
     _check_homed,
     _controller_step,
     _end_cycle,
+    _fail_cycle,
     _Fk,
+    _LinkCounter,
     _log_reading,
     _log_state,
     _Run,
@@ -152,6 +154,8 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     ref = (np.empty(3), np.empty(3), np.empty(3))
     pacer = _Pacer(dt, plant.realtime, spin, clock)
     exc_out: BaseException | None = None
+    link = _LinkCounter(plant)
+    started, stepped, k, now, prev, r = False, True, 0, 0, 0, None
     with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
         try:
             r = plant.reset()
@@ -191,15 +195,20 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                 log.meta["approach"] = n_app * dt
             tau = None
             k_end = -1  # time-scaled: the row at which tau reached the end
+            link.mark()  # counts of the reset and homing are not the run's
             wall0 = pacer.start()
-            prev = wall0
+            prev = now = wall0
+            started = True
             for k in range(n):
                 if k == 0:
                     now = wall0
                 else:
                     now = pacer.wait()
                     leds = LED_BLUE if k < n_app else LED_GREEN
+                    stepped = False
                     r = plant.step(tau, leds)
+                    stepped = True
+                link.row(log, k)
                 # reference at this row's time
                 if k < n_app:
                     t_k = t_start - (n_app - k) * dt
@@ -245,8 +254,13 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                         break
         except BaseException as exc:
             exc_out = exc
+            if started:  # a cycle had begun: keep its row (the watchdog's gap)
+                _fail_cycle(log, k, now, prev, pacer, link,
+                            r if stepped else getattr(plant, "last_reading", None),
+                            PHASE_APPROACH if k < n_app else PHASE_TRAJECTORY)
             raise
         finally:
+            link.totals(log.meta)
             run.finish(exc_out)
     return log
 
@@ -344,6 +358,8 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     zero = np.zeros(3)
     pacer = _Pacer(dt, plant.realtime, spin, clock)
     exc_out: BaseException | None = None
+    link = _LinkCounter(plant)
+    started, stepped, k, now, prev, r = False, True, 0, 0, 0, None
     samples = 0
     demo = None
     with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
@@ -363,16 +379,21 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
             t_rec0 = 0.0
             k_rec0 = 0
             tau = zero
+            link.mark()  # counts of the reset and homing are not the run's
             wall0 = pacer.start()
-            prev = wall0
-            k = 0
+            prev = now = wall0
+            started = True
             while True:
                 if k == 0:
                     now = wall0
                 else:
                     now = pacer.wait()
+                    log._ensure(k)
+                    stepped = False
                     r = plant.step(tau, LED_GREEN if recording else LED_BLUE)
+                    stepped = True
                 log._ensure(k)
+                link.row(log, k)
                 pressed = r.buttons & ~prev_buttons
                 prev_buttons = r.buttons
                 if not recording:
@@ -414,8 +435,13 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                 k += 1
         except BaseException as exc:
             exc_out = exc
+            if started:  # a cycle had begun: keep its row (the watchdog's gap)
+                _fail_cycle(log, k, now, prev, pacer, link,
+                            r if stepped else getattr(plant, "last_reading", None),
+                            PHASE_RECORDING if recording else PHASE_WAITING)
             raise
         finally:
+            link.totals(log.meta)
             run.finish(exc_out)
             close_err = None
             try:

@@ -50,6 +50,9 @@ _COLUMNS: dict[str, tuple[tuple[int, ...], Any, str, str]] = {
     "compute": ((), np.float64, "s", "duration of the cycle's work (plant step, controller, log)"),
     "late": ((), np.float64, "s", "start of the cycle minus its deadline t0 + slot dt (NaN in virtual time)"),
     "slot": ((), np.int64, "1", "schedule slot of the cycle: its index plus the slots skipped before it"),
+    "retries": ((), np.int16, "1", "commands re-sent in the cycle (a reply lost, corrupted or late)"),
+    "stale": ((), np.int16, "1", "late replies discarded in the cycle to keep the newest"),
+    "lost": ((), np.int16, "1", "replies owed by the device given up in the cycle (dropped on the wire)"),
 }
 _TRUTH_COLUMNS: dict[str, tuple[tuple[int, ...], Any, str, str]] = {
     "truth_x": ((3,), np.float64, "m", "true position (simulated plants only)"),
@@ -107,6 +110,9 @@ class RunLog:
     compute: np.ndarray
     late: np.ndarray
     slot: np.ndarray
+    retries: np.ndarray
+    stale: np.ndarray
+    lost: np.ndarray
 
     def __init__(self, capacity: int, dt: float, realtime: bool, meta: dict | None = None) -> None:
         self.n = 0
@@ -164,6 +170,9 @@ class RunLog:
         (default :data:`falconlfd.loop.LATE_FRACTION`) plus the slots skipped when the pacer
         re-anchored (``skipped``); ``late_max`` is the largest lateness. ``missed_per_10k``
         is per 10,000 scheduled slots. In virtual time there is no schedule: these are NaN.
+        The link's counts over the run: ``retries`` (commands re-sent), ``stale`` (late
+        replies discarded), ``lost`` (replies that never came), ``lagged`` (cycles that
+        found late replies waiting).
         """
         from ._realtime import LATE_FRACTION
 
@@ -176,7 +185,7 @@ class RunLog:
             return out | {k: nan for k in ("period_p50", "period_p99", "period_max", "error_p50",
                                            "error_p99", "error_max", "compute_p50", "compute_p99",
                                            "compute_max", "late_max", "missed", "skipped", "slots",
-                                           "missed_per_10k")}
+                                           "missed_per_10k", "retries", "stale", "lost", "lagged")}
         err = np.abs(per - self.dt)
         comp = self.compute[:n]
         out.update(
@@ -187,6 +196,9 @@ class RunLog:
             compute_p50=float(np.percentile(comp, 50)), compute_p99=float(np.percentile(comp, 99)),
             compute_max=float(comp.max()),
         )
+        out.update(retries=float(self.retries[:n].sum()), stale=float(self.stale[:n].sum()),
+                   lost=float(self.lost[:n].sum()),
+                   lagged=float(np.count_nonzero(self.stale[:n])))
         if self.realtime:
             late = self.late[:n]
             slots = int(self.slot[n - 1]) + 1
