@@ -158,12 +158,16 @@ def _close(plant, line: StatusLine) -> None:
 
 
 def _period_line(log) -> str:
+    from ..loop.summary import link_line
+
     st = log.period_stats()
+    link = f"\nlink: {link_line(log)}" if "link_exchanges" in log.meta else ""
     if not log.realtime:
-        return f"{int(st['cycles'])} cycles in virtual time (compute p50 {st['compute_p50'] * 1e6:.0f} us)"
+        return (f"{int(st['cycles'])} cycles in virtual time (compute p50 {st['compute_p50'] * 1e6:.0f} us)"
+                + link)
     return (f"{int(st['cycles'])} cycles, period p50 {st['period_p50'] * 1e3:.3f} ms, error p99 "
             f"{st['error_p99'] * 1e6:.0f} us, max {st['error_max'] * 1e6:.0f} us, "
-            f"missed deadlines {int(st['missed'])}")
+            f"missed deadlines {int(st['missed'])} ({int(st['skipped'])} skipped)" + link)
 
 
 # --------------------------------------------------------------------------------------

@@ -10,7 +10,6 @@ does. The program time-scales its trajectories through :class:`falconlfd.timesca
 
 from __future__ import annotations
 
-import time
 from typing import Protocol
 
 import numpy as np
@@ -42,7 +41,7 @@ class Program(Protocol):
 
 
 def run_program(plant, controller, program: Program, *, safety=None, stop=None,
-                realtime_priority: int | None = 10, spin: float = SPIN) -> dict:
+                realtime_priority: int | None = 10, spin: float = SPIN, clock=None) -> dict:
     """Run ``program`` on ``plant`` with ``controller`` until it ends or ``stop`` is set.
 
     The same cycle as :func:`~falconlfd.loop.run_replay` (write the torque of the last
@@ -60,20 +59,22 @@ def run_program(plant, controller, program: Program, *, safety=None, stop=None,
     safety : SafetyLimits or SafePlant, optional
     stop : callable, optional
         ``stop() -> bool`` checked every cycle.
+    clock : Clock or callable, optional
+        The schedule's clock, as for :func:`~falconlfd.loop.run_replay`.
 
     Returns
     -------
     dict
         ``stop_reason`` ("program", "stop"), ``cycles``, ``overruns`` and the real-time facts.
     """
-    wrapped = _wrap_safety(plant, safety)
+    wrapped = _wrap_safety(plant, safety, clock)
     owns_wrapper = wrapped is not plant and wrapped is not safety
     plant = wrapped
     dt = float(plant.dt)
     meta: dict = {"plant": plant.name, "controller": getattr(controller, "name", "?")}
     should_stop = stop if stop is not None else (lambda: False)
     ref = (np.zeros(3), np.zeros(3), np.zeros(3))
-    pacer = _Pacer(dt, plant.realtime, spin)
+    pacer = _Pacer(dt, plant.realtime, spin, clock)
     k = 0
     overruns = 0
     reason = "program"
@@ -102,7 +103,7 @@ def run_program(plant, controller, program: Program, *, safety=None, stop=None,
                     r = plant.step(tau, leds)
                 leds = program.reference(k, t, ref)
                 tau = _controller_step(plant, controller, r, ref[0], ref[1], ref[2])
-                end = time.perf_counter_ns()
+                end = pacer.clock.now_ns()
                 if pacer.realtime and end > pacer.deadline + pacer.dt_ns:
                     overruns += 1
                 done = program.after(k, t, r, controller.state, (end - wall0) * 1e-9)

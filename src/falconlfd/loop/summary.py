@@ -10,7 +10,7 @@ import numpy as np
 
 from .runlog import PHASE_APPROACH, PHASE_TRAJECTORY, RunLog, bound_message, time_at_bounds
 
-__all__ = ["run_log_summary", "tracking_error", "payload_bounds"]
+__all__ = ["run_log_summary", "tracking_error", "payload_bounds", "link_line"]
 
 
 def tracking_error(log: RunLog) -> tuple[float, float, str] | None:
@@ -98,7 +98,24 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     if n > 1:
         if log.realtime:
             rows.append(("timing", f"period p50 {st['period_p50'] * 1e3:.3f} ms, error p99 "
-                                   f"{st['error_p99'] * 1e6:.0f} us, missed deadlines {int(st['missed'])}"))
+                                   f"{st['error_p99'] * 1e6:.0f} us, max {st['error_max'] * 1e6:.0f} us, "
+                                   f"missed deadlines {int(st['missed'])} of {int(st['slots'])} "
+                                   f"({int(st['skipped'])} skipped)"))
         else:
             rows.append(("timing", f"compute p50 {st['compute_p50'] * 1e6:.0f} us per cycle"))
+    if "link_exchanges" in m or (n and (st.get("retries", 0) or st.get("stale", 0) or st.get("lost", 0))):
+        rows.append(("link", link_line(log)))
+    if m.get("failed_cycle") is not None:
+        rows.append(("failed cycle", f"row {int(m['failed_cycle'])} (kept in the log)"))
     return rows
+
+
+def link_line(log: RunLog) -> str:
+    """The device link's counts over a run: re-sends, late replies, lost replies, lag."""
+    st = log.period_stats()
+    m = log.meta
+    text = (f"{int(st.get('retries', 0))} re-sent, {int(st.get('stale', 0))} late replies discarded "
+            f"({int(st.get('lagged', 0))} cycles caught up), {int(st.get('lost', 0))} replies lost")
+    if "link_malformed" in m:
+        text += f"; {int(m['link_malformed'])} malformed packets dropped this session"
+    return text
