@@ -25,7 +25,7 @@ from rich.table import Table
 from falconlfd.control import ImpedanceController, make_controller
 from falconlfd.experiment import Scenario, _demonstrate
 from falconlfd.loop import run_replay
-from falconlfd.obstacles import Wall
+from falconlfd.obstacles import HandWall, Wall
 from falconlfd.sim import FalconSimulator, PayloadSchedule
 from falconlfd.timescale import TimeScale
 
@@ -56,30 +56,11 @@ def free(kind, traj, opts):
     return out
 
 
-class _TimedWall:
-    """A wall that is taken away HOLD_S after the first touch (a hand that lets go)."""
-
-    def __init__(self, wall):
-        self.wall = wall
-        self.first = None
-
-    def force(self, t, x, v):
-        if self.first is not None and t >= self.first + HOLD_S:
-            return np.zeros(3)
-        f = self.wall.force(t, x, v)
-        if self.first is None and np.any(f != 0.0):
-            self.first = t
-        return f
-
-    def __call__(self, t, x, v):
-        return -self.force(t, x, v) * 1e4
-
-
 def blocked(kind, traj, opts, impedance=True):
     mid = traj.x[traj.n_samples // 2]
     d = traj.end - traj.start
-    wall = _TimedWall(Wall(point=tuple(mid), normal=tuple(-d / np.linalg.norm(d)), stiffness=2000.0,
-                           damping=5.0))
+    wall = HandWall(Wall(point=tuple(mid), normal=tuple(-d / np.linalg.norm(d)), stiffness=2000.0,
+                           damping=5.0), HOLD_S)
     payload = PayloadSchedule.toy(40.0, 1.5, None)
     ts = TimeScale()
     ctl = (ImpedanceController.for_task(traj, time_scale=ts, **opts) if impedance
@@ -89,11 +70,15 @@ def blocked(kind, traj, opts, impedance=True):
                      max_duration=traj.duration + 10.0, on_cycle=lambda lg, k: sigma.append(ts.sigma))
     n = log.n
     t = log.plant_t[:n]
-    F = np.array([np.linalg.norm(wall.wall.force(t[k], log.truth_x[k], log.truth_v[k]))
-                  if wall.first is not None and wall.first <= t[k] < wall.first + HOLD_S else 0.0
+    t_w = wall.touched_at
+
+    def on(k):
+        return t_w is not None and t_w <= t[k] < t_w + HOLD_S
+
+    F = np.array([np.linalg.norm(wall.wall.force(t[k], log.truth_x[k], log.truth_v[k])) if on(k) else 0.0
                   for k in range(n)])
     sig = np.array(sigma[:n])
-    t0 = wall.first
+    t0 = wall.touched_at
     out = {"touch_s": t0, "completed": log.meta.get("stop_reason") == "completed"}
     if t0 is None:
         return out

@@ -161,3 +161,24 @@ def test_a_wall_stops_the_mujoco_falcon():
         r = plant.step(np.zeros(3))
     y = float(r.truth["x"][1])
     assert -0.0065 < y < -0.005  # resting on the floor, pressed in by the weight only
+
+
+def test_cli_replay_with_the_impedance_mode_and_a_wall(tmp_path, capsys, reach):
+    from falconlfd.cli import main
+    from falconlfd.loop import RunLog
+    from falconlfd.storage import save_trajectory
+
+    p = tmp_path / "t.h5"
+    save_trajectory(reach, p)
+    d = (reach.end - reach.start) / np.linalg.norm(reach.end - reach.start)
+    mid = reach.x[reach.n_samples // 2]
+    wall = ",".join(f"{v:.6f}" for v in mid) + ":" + ",".join(f"{v:.6f}" for v in -d)
+    code = main(["replay", str(p), "--controller", "impedance", "--wall", wall, "--payload", "+40g@0.2",
+                 "--no-status", "-o", str(tmp_path / "r.h5")])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "contact at" in out and "release at" in out
+    log = RunLog.load(tmp_path / "r.h5")
+    np.testing.assert_allclose(log.x_d[log.n - 1], reach.end, atol=1e-9)
+    code = main(["replay", str(p), "--wall", "0,0,0.1", "--no-status", "-o", str(tmp_path / "r2.h5")])
+    assert code == 2 and "X,Y,Z:NX,NY,NZ" in capsys.readouterr().err

@@ -25,7 +25,7 @@ import numpy as np
 from .errors import InputError
 from .units import NEWTON_METRES_PER_COUNT
 
-__all__ = ["Wall", "HeldPoint"]
+__all__ = ["Wall", "HeldPoint", "HandWall"]
 
 
 def _vec(name: str, v) -> tuple[float, float, float]:
@@ -100,6 +100,36 @@ class HeldPoint:
             return np.zeros(3)
         p = self.point
         return np.array([-self.stiffness * (x[i] - p[i]) - self.damping * v[i] for i in range(3)])
+
+    def __call__(self, t: float, x, v) -> np.ndarray:
+        """The plant's ``f_ext``: minus the force on the effector, in counts/m."""
+        return -self.force(t, x, v) / NEWTON_METRES_PER_COUNT
+
+
+class HandWall:
+    """A :class:`Wall` taken away ``hold`` seconds after the grip first touches it.
+
+    A hand (or a toy) that blocks the robot and then lets go: stateful (it remembers the
+    first touch, ``touched_at``), so use one per run.
+    """
+
+    def __init__(self, wall: Wall, hold: float) -> None:
+        if not isinstance(wall, Wall):
+            raise InputError(f"wall must be a Wall, got {type(wall).__name__}")
+        if not (math.isfinite(hold) and hold > 0):
+            raise InputError(f"hold must be a positive number of seconds, got {hold!r}")
+        self.wall = wall
+        self.hold = float(hold)
+        self.touched_at: float | None = None
+
+    def force(self, t: float, x, v) -> np.ndarray:
+        """Force on the effector (N), shape (3,)."""
+        if self.touched_at is not None and t >= self.touched_at + self.hold:
+            return np.zeros(3)
+        f = self.wall.force(t, x, v)
+        if self.touched_at is None and np.any(f != 0.0):
+            self.touched_at = float(t)
+        return f
 
     def __call__(self, t: float, x, v) -> np.ndarray:
         """The plant's ``f_ext``: minus the force on the effector, in counts/m."""

@@ -43,6 +43,7 @@ class RecordDevice(enum.StrEnum):
 
 class ReplayController(enum.StrEnum):
     adaptive = "adaptive"
+    impedance = "impedance"
     computed_torque = "computed_torque"
     pd = "pd"
 
@@ -125,7 +126,7 @@ def _image(firmware: pathlib.Path | None):
 
 
 def _open_device(kind: str, *, serial, firmware, realtime: bool, seed: int, payload=None,
-                 hand=None, buttons=None, p0=None):
+                 hand=None, buttons=None, p0=None, f_ext=None):
     """(plant, simulator or None, link or None) for a device kind."""
     from ..sim import FalconSimulator
 
@@ -137,9 +138,9 @@ def _open_device(kind: str, *, serial, firmware, realtime: bool, seed: int, payl
     if kind == "mujoco":
         from ..mujoco_plant import MujocoFalcon
 
-        plant = MujocoFalcon(payload=payload, seed=seed)
+        plant = MujocoFalcon(payload=payload, seed=seed, f_ext=f_ext)
         return plant, plant, None
-    sim = FalconSimulator(payload=payload, seed=seed)
+    sim = FalconSimulator(payload=payload, seed=seed, f_ext=f_ext)
     if kind == "sim":
         return sim, sim, None
     from ..device import emulated_falcon
@@ -500,9 +501,19 @@ def replay(
     profile: Annotated[pathlib.Path | None, typer.Option(
         help="Device profile (from `falconlfd identify`) with this Falcon's model; default: the "
              "installed profile of the device when there is one, else Table 1.")] = None,
+    wall: Annotated[str | None, typer.Option(
+        help="sim/mujoco: an obstacle, a wall through X,Y,Z (m) with normal NX,NY,NZ towards the free "
+             "side, as 'X,Y,Z:NX,NY,NZ' (2000 N/m); try it with --controller impedance.")] = None,
+    wall_hold: Annotated[float, typer.Option(
+        help="sim/mujoco: the wall is taken away this long after the first touch "
+             f"{caps(0.01, TIME_CAP, 's')}.",
+        callback=bounded(0.01, TIME_CAP, "s"))] = 1.5,
     force: Force = False,
 ) -> None:
-    """Replay a trajectory: move smoothly to its start, then follow it with the chosen controller."""
+    """Replay a trajectory: move smoothly to its start, then follow it with the chosen controller.
+
+    ``--controller impedance`` is the adaptive law with the impedance mode: compliant and
+    paused when something blocks the grip, resuming when it lets go."""
     from ..control import make_controller
     from ..dynamics import PAPER_PARAMETERS
     from ..loop import run_replay
@@ -546,12 +557,34 @@ def replay(
     if kind == "usb" and not yes:
         typer.confirm("The Falcon will move to the start of the trajectory and follow it. Keep the area "
                       "clear; any grip button stops it. Start?", abort=True)
+    obstacle = None
+    if wall is not None:
+        if kind not in ("sim", "mujoco"):
+            raise InputError("--wall is a simulated obstacle: use it with --device sim or mujoco")
+        from ..obstacles import HandWall, Wall
+
+        p_txt, sep, n_txt = wall.partition(":")
+        try:
+            p_w, n_w = [float(v) for v in p_txt.split(",")], [float(v) for v in n_txt.split(",")]
+        except ValueError:
+            p_w = n_w = []
+        if not sep or len(p_w) != 3 or len(n_w) != 3:
+            raise typer.BadParameter(f"{wall!r} is not X,Y,Z:NX,NY,NZ", param_hint="--wall")
+        obstacle = HandWall(Wall(point=p_w, normal=n_w), wall_hold)
     plant, sim, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
-                                    payload=schedule)
+                                    payload=schedule, f_ext=obstacle)
     if chosen is None:
         chosen = find_profile(device_serial(plant) or kind)
     params = chosen.params if chosen is not None else PAPER_PARAMETERS
-    ctrl = make_controller(controller.value, params=params)
+    time_scale = None
+    if controller.value == "impedance":
+        from ..control import ImpedanceController
+        from ..timescale import TimeScale
+
+        time_scale = TimeScale(tau0=float(traj.t[0]))
+        ctrl = ImpedanceController.for_task(traj, params, time_scale=time_scale)
+    else:
+        ctrl = make_controller(controller.value, params=params)
     adapts = bool(getattr(ctrl, "adapt", False))
     _say("model: " + (f"profile of {chosen.device or kind}" if chosen is not None
                       else "Table 1 (no profile)"))
@@ -574,7 +607,7 @@ def replay(
     error = None
     try:
         log = run_replay(plant, ctrl, traj, approach=approach, settle=settle, safety=safe,
-                         on_cycle=on_cycle)
+                         on_cycle=on_cycle, time_scale=time_scale)
     except KeyboardInterrupt as exc:
         line.done()
         part = getattr(exc, "run_log", None)
@@ -603,6 +636,12 @@ def replay(
         if adapts:
             msg += f"; final gamma_hat {log.gamma_hat[log.n - 1]:.3f} (m_hat {log.m_hat[log.n - 1]:.0f})"
         typer.echo(msg)
+    if time_scale is not None:
+        ev = ", ".join(f"{name} at {t:.3f} s" for t, name in ctrl.events) or "none"
+        typer.echo(f"impedance mode: contact events {ev}")
+        if obstacle is not None and obstacle.touched_at is not None:
+            typer.echo(f"wall touched at {obstacle.touched_at:.3f} s (plant time), taken away "
+                       f"{wall_hold:g} s later")
     if adapts:
         from ..loop.runlog import bound_message
 
