@@ -44,7 +44,7 @@ def test_law_matches_the_cartesian_model():
         qd = J @ v
         ok, gamma = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd,
                                   m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 0.0, 3, 0.1, 0.1, qd,
-                                  e, s, tau)
+                                  e, s, tau, v - xd_d, 0.0, False)
         assert ok and gamma == m_hat / 1000.0
         e_ref = x - x_d
         s_ref = (v - xd_d) + Lam * e_ref
@@ -56,9 +56,16 @@ def test_law_matches_the_cartesian_model():
         np.testing.assert_allclose(s, s_ref, atol=1e-15)
         # the consistent update law: gamma_dot = -(m_bar / k) s^T (x_ddot_r + g)
         _, g1 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.5, 1000.0,
-                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau)
+                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, v - xd_d, 0.0, False)
         expected = 0.5 - 1e-3 * (1000.0 / 500.0) * s_ref @ (xr_dd + [0.0, P.g, 0.0])
         assert g1 == pytest.approx(min(1.0, max(0.0, expected)), rel=1e-12)
+        # held: unchanged; projected onto [gamma_lo, 1]
+        _, g2 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.5, 1000.0,
+                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, v - xd_d, 0.0, True)
+        assert g2 == 0.5
+        _, g3 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.45, 1000.0,
+                              1e-3, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, v - xd_d, 0.45, False)
+        assert 0.45 <= g3 <= 1.0
 
 
 def _replay(name, cfg, payload, T=2.0, duration=2.5, **opts):
@@ -93,8 +100,9 @@ def _replay(name, cfg, payload, T=2.0, duration=2.5, **opts):
 def test_lyapunov_function_never_increases_in_the_ideal_plant(dt, tol):
     # exact measurements, no friction, the 40 g toy on from the start (gamma_tilde(0) != 0)
     cfg = SimConfig.ideal(dt=dt, substeps=1)
+    # the form of the stability proof: no dead zone, no rate filter, no hold at rest
     out = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), estimator="exact", friction="none",
-                  dead_zone=0.0)
+                  dead_zone=0.0, rate_filter_hz=0.0, rest_speed=0.0)
     V = out["V"]
     assert V[0] > 10.0 and V[-1] < 1e-2 * V[0]
     # V_dot = -s^T (K_d + c_d J^T J) s <= 0; at 1 kHz the zero-order hold adds O(dt^2) terms
@@ -105,7 +113,8 @@ def test_gamma_converges_under_persistent_excitation():
     # a circle in the x-y plane, repeated: the regressor x_ddot_r + g keeps exciting gamma
     cfg = SimConfig.ideal()
     sim = FalconSimulator(cfg, payload=PayloadSchedule(initial=300.0))
-    c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none", dead_zone=0.0)
+    c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none", dead_zone=0.0,
+                        m_bar=972.0)
     centre = np.array([0.0, 0.0, 0.12])
     w, rad = 2 * np.pi * 0.8, 0.02
 
@@ -151,7 +160,7 @@ def test_computed_torque_holds_nominal_mass_and_state_is_inspectable():
     c.reset(r)
     tau = c.step(r, P0, Z, Z)
     assert isinstance(c, Controller)
-    assert c.state.m_hat == 486.0 and c.state.gamma_hat == 0.5
+    assert c.state.m_hat == pytest.approx(486.0) and c.state.payload_g == pytest.approx(0.0)
     np.testing.assert_allclose(c.state.x, P0, atol=5e-5)  # within a tick of the truth
     np.testing.assert_array_equal(c.state.tau, tau)
     g = make_controller("gravity")
@@ -195,3 +204,50 @@ def test_errors():
     c.reset(Reading(t=0.0, ticks=tuple(int(v) for v in kin.angles_to_ticks(kin.inverse_kinematics(P0)))))
     with pytest.raises(ControllerError, match="forward kinematics failed"):
         c.step(Reading(t=0.001, ticks=(40000, -40000, 40000)), P0, Z, Z)
+
+
+def _rest_then_move(rest_speed, toy_g=60.0, t_toy=0.3, t_move=1.5, T=2.0, duration=5.0):
+    """The grip rests at P0 while a toy is added, then reaches P1."""
+    from falconlfd.control.controllers import FLAG_HOLDING, FLAG_UNCERTAIN
+
+    sim = FalconSimulator(SimConfig(), payload=PayloadSchedule.toy(toy_g, t_toy, None), seed=0)
+    c = make_controller("adaptive", rest_speed=rest_speed)
+    r = sim.reset(P0)
+    c.reset(r)
+    rows = []
+    for _ in range(int(duration / 0.001)):
+        x_d, xd_d, xdd_d = reach(r.t - t_move, T)
+        tau = c.step(r, x_d, xd_d, xdd_d)
+        rows.append((r.t, c.state.payload_g, c.state.payload_flags))
+        r = sim.step(tau)
+    t, g, f = (np.array(v) for v in zip(*rows, strict=True))
+    return t, g, f, FLAG_HOLDING, FLAG_UNCERTAIN, c
+
+
+def test_toy_added_at_rest_holds_says_uncertain_and_resolves_once_moving():
+    t, g, f, HOLD, UNC, c = _rest_then_move(rest_speed=0.002)
+    rest = (t > 0.35) & (t < 1.5)
+    assert np.all(f[rest] & HOLD)
+    assert np.abs(g[rest] - g[0]).max() < 1e-9  # held: not driven anywhere while resting
+    assert np.any(f[rest] & UNC)  # the sag under the unseen toy flags the estimate uncertain
+    assert not np.any(f[(t > 1.5) & (t < 3.0)] & 12)  # never at a bound
+    assert not (f[-1] & UNC)  # resolved once the grip moved
+    assert abs(g[-1] - 60.0) < 6.0  # and the toy is known
+
+
+def test_rate_filter_keeps_torque_and_estimate_usable_under_one_tick_noise():
+    toy = PayloadSchedule.toy(40, 0.5, None)
+    res = {}
+    for f_hz in (0.0, 20.0):
+        sim = FalconSimulator(SimConfig(noise_ticks=1.0), payload=toy, seed=0)
+        c = make_controller("adaptive", rate_filter_hz=f_hz)
+        r = sim.reset(P0)
+        c.reset(r)
+        taus = []
+        for _ in range(3000):
+            tau = c.step(r, *reach(r.t, 2.5))
+            taus.append(tau.copy())
+            r = sim.step(tau)
+        res[f_hz] = (np.sqrt(np.mean(np.diff(np.array(taus), axis=0) ** 2)), c.state.payload_g)
+    assert res[20.0][0] < 200.0 < res[0.0][0]  # torque change per step, counts RMS
+    assert abs(res[20.0][1] - 40.0) < 8.0

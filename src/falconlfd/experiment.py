@@ -40,8 +40,8 @@ import numpy as np
 
 from ._io import atomic_path
 from .control import CONTROLLERS, make_controller
-from .control.controllers import DEFAULT_DEAD_ZONE, DEFAULT_LAMBDA
-from .dynamics import PAPER_PARAMETERS
+from .control.controllers import DEFAULT_DEAD_ZONE, DEFAULT_LAMBDA, DEFAULT_RATE_FILTER_HZ, DEFAULT_REST_SPEED
+from .dynamics import PAPER_PARAMETERS, DynamicParameters
 from .errors import InputError
 from .sim import FalconSimulator, PayloadSchedule, SimConfig
 from .units import GRAMS_PER_MASS_UNIT
@@ -57,9 +57,11 @@ REPLAY_CONTROLLERS = tuple(c for c in CONTROLLERS if c != "gravity")
 class Scenario:
     """Everything that defines one run of the paper's experiment.
 
-    Gains default to the paper's (K_d = 20 I, k = 500, gamma_hat(0) = 0.5) and this
-    package's documented choices (Lambda, m_bar = 2 m, friction compensation from the
-    reference joint rate).
+    Gains default to the paper's (K_d = 20 I) and this package's documented choices
+    (Lambda, friction compensation, the rate filter, the hold at rest, and the payload
+    range from the torque limit over the trajectory: ``m_bar``, ``gamma0`` and ``k`` None
+    take the controller's defaults, docs/control.md). ``params`` is the controllers' model
+    (None: Table 1; a device profile's or an identification's parameters otherwise).
     """
 
     start: tuple[float, float, float] = (0.005, -0.052, 0.108)
@@ -75,9 +77,13 @@ class Scenario:
     controllers: tuple[str, ...] = ("adaptive", "computed_torque", "pd")
     Lambda: float = DEFAULT_LAMBDA
     K_d: float = 20.0
-    k: float = 500.0
-    gamma0: float = 0.5
-    m_bar: float = 2.0 * PAPER_PARAMETERS.m
+    k: float | None = None
+    gamma0: float | None = None
+    m_bar: float | None = None
+    max_toy_grams: float | None = None
+    rate_filter_hz: float = DEFAULT_RATE_FILTER_HZ
+    rest_speed: float = DEFAULT_REST_SPEED
+    params: DynamicParameters | None = None
     law: str = "consistent"
     dead_zone: float = DEFAULT_DEAD_ZONE
     friction_eps: float = 0.05
@@ -96,9 +102,12 @@ class Scenario:
             raise InputError(f"Lambda must be a positive rate (1/s), got {self.Lambda!r}")
         if not (self.toy_grams >= 0 and math.isfinite(self.toy_grams)):
             raise InputError(f"toy mass must be a non-negative number of grams, got {self.toy_grams!r}")
-        if self.toy_grams / GRAMS_PER_MASS_UNIT + PAPER_PARAMETERS.m > self.m_bar:
+        m0 = (self.params or PAPER_PARAMETERS).m
+        if self.m_bar is not None and self.toy_grams / GRAMS_PER_MASS_UNIT + m0 > self.m_bar:
             raise InputError(f"a {self.toy_grams:g} g toy exceeds m_bar = {self.m_bar:g} mass units "
                              f"({self.m_bar * GRAMS_PER_MASS_UNIT:g} g including the effector): raise m_bar")
+        if self.max_toy_grams is not None and self.toy_grams > self.max_toy_grams:
+            raise InputError(f"a {self.toy_grams:g} g toy exceeds --max-toy-grams {self.max_toy_grams:g}")
         if self.toy_removed is not None and self.toy_removed <= self.toy_added:
             raise InputError(f"the toy must be removed after it is added, got added at {self.toy_added} s "
                              f"and removed at {self.toy_removed} s")
@@ -108,11 +117,16 @@ class Scenario:
     def payload(self) -> PayloadSchedule:
         return PayloadSchedule.toy(self.toy_grams, self.toy_added, self.toy_removed, ramp=self.toy_ramp)
 
-    def controller_options(self, name: str) -> dict[str, Any]:
+    def controller_options(self, name: str, points=None) -> dict[str, Any]:
+        """Options of :func:`~falconlfd.control.make_controller` (``points``: the trajectory's
+        positions, for the payload range)."""
+        base = {"params": self.params or PAPER_PARAMETERS}
         if name == "pd":
-            return {"estimator": self.estimator}
-        return {"Lambda": self.Lambda, "K_d": self.K_d, "k": self.k, "gamma0": self.gamma0,
-                "m_bar": self.m_bar, "law": self.law, "dead_zone": self.dead_zone,
+            return {**base, "estimator": self.estimator}
+        return {**base, "Lambda": self.Lambda, "K_d": self.K_d, "k": self.k, "gamma0": self.gamma0,
+                "m_bar": self.m_bar, "max_toy_grams": self.max_toy_grams, "points": points,
+                "rate_filter_hz": self.rate_filter_hz, "rest_speed": self.rest_speed,
+                "law": self.law, "dead_zone": self.dead_zone,
                 "friction_eps": self.friction_eps, "friction_correction_eps": self.friction_correction_eps,
                 "friction": self.friction_compensation,
                 "estimator": self.estimator}
@@ -122,6 +136,7 @@ class Scenario:
         d["sim"] = {k: v for k, v in asdict(self.sim).items() if k != "params"}
         d["sim"]["params"] = asdict(self.sim.params)  # before any mismatch is drawn
         d["payload_schedule"] = self.payload().describe()
+        d["params"] = asdict(self.params) if self.params is not None else "Table 1"
         d["units"] = {"Lambda": "1/s", "K_d": "count s/m^2", "m_bar": "mass unit (0.1 g)",
                       "toy_grams": "g", "times": "s"}
         return d
@@ -199,7 +214,7 @@ def first_within(t: np.ndarray, estimate: np.ndarray, truth: np.ndarray, t_chang
     return float(t[m][np.argmax(ok)] - t_change) if ok.any() else None
 
 
-def _metrics(name: str, log, scenario: Scenario, m_true_base: float) -> dict[str, Any]:
+def _metrics(name: str, log, scenario: Scenario, m_true_base: float, ctrl=None) -> dict[str, Any]:
     k0 = int(getattr(log, "start_index", 0))
     t = np.asarray(log.t)[k0:]
     x = np.asarray(log.truth_x)[k0:]
@@ -241,10 +256,45 @@ def _metrics(name: str, log, scenario: Scenario, m_true_base: float) -> dict[str
         out["gamma_hat_final"] = float(np.asarray(log.gamma_hat)[-1])
         from .loop.runlog import bound_message, time_at_bounds
 
-        bound = time_at_bounds(np.asarray(log.gamma_hat)[k0:], log.dt, t=t)
-        bound["message"] = bound_message(bound)
+        lo = getattr(ctrl, "gamma_lo", 0.0) if ctrl is not None else 0.0
+        bound = time_at_bounds(np.asarray(log.gamma_hat)[k0:], log.dt, lo=lo, hi=1.0, t=t)
+        bound["message"] = bound_message(bound, lo=lo, hi=1.0)
         out["gamma_hat_at_bound"] = bound
-        out["gamma_true_final"] = float(m_true[-1] / scenario.m_bar)
+        m_bar = ctrl.m_bar if ctrl is not None else scenario.m_bar
+        out["gamma_true_final"] = float(m_true[-1] / m_bar)
+        out.update(_gram_metrics(t, log, k0, changes, float(t[-1]), ctrl))
+    return out
+
+
+def _gram_metrics(t, log, k0: int, changes, t_end: float, ctrl) -> dict[str, Any]:
+    """The payload estimate in grams of toy: at the end of each phase, against the true toy,
+    the settling (within 10 % or 3 g) after each change, and the time at a bound."""
+    est = np.asarray(log.payload_estimate_g)[k0:]
+    toy = np.asarray(log.truth_payload)[k0:] * GRAMS_PER_MASS_UNIT
+    flags = np.asarray(log.payload_flags)[k0:]
+    bounds = [*changes, t_end + 1e-9]
+    ends = [*changes, t_end]
+    at_end, err_end = [], []
+    for te in ends:
+        i = max(int(np.searchsorted(t, te)) - 1, 0)
+        at_end.append(float(est[i]))
+        err_end.append(float(est[i] - toy[i]))
+    tol = np.maximum(0.1 * np.abs(toy), 3.0)
+    settle = []
+    for a, b in itertools.pairwise(bounds):
+        m = (t >= a) & (t < b)
+        bad = np.abs(est[m] - toy[m]) > tol[m]
+        if not bad.any():
+            settle.append(0.0)
+        else:
+            i = int(np.flatnonzero(bad)[-1])
+            settle.append(None if i == int(m.sum()) - 1 else float(t[m][i + 1] - a))
+    out = {"payload_estimate_g_end_of_phase": at_end, "payload_error_g_end_of_phase": err_end,
+           "payload_settle_10pct_or_3g_s": settle,
+           "payload_at_bound_s": float(np.count_nonzero(flags & 12) * log.dt),
+           "payload_uncertain_s": float(np.count_nonzero(flags & 2) * log.dt)}
+    if ctrl is not None and hasattr(ctrl, "max_toy_grams"):
+        out["max_toy_grams"] = float(ctrl.max_toy_grams)
     return out
 
 
@@ -288,7 +338,12 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
     n_total = len(scenario.controllers)
     for i, name in enumerate(scenario.controllers):
         sim = FalconSimulator(scenario.sim, payload=scenario.payload(), seed=scenario.seed, start=traj.start)
-        ctrl = make_controller(name, **scenario.controller_options(name))
+        ctrl = make_controller(name, **scenario.controller_options(name, points=traj.x))
+        top = getattr(ctrl, "max_toy_grams", None)
+        if top is not None and scenario.toy_grams > top + 1e-9:
+            raise InputError(f"a {scenario.toy_grams:g} g toy is heavier than the {top:.0f} g the torque "
+                             "limit holds on this trajectory with the margin (docs/control.md); choose a "
+                             "lighter toy or set --max-toy-grams")
         n_rows = int(round((traj.duration + scenario.settle) / sim.dt)) + 1
         cb = None
         if progress is not None:
@@ -301,7 +356,7 @@ def run_experiment(scenario: Scenario | None = None, out: str | pathlib.Path | N
         tw = time.perf_counter()
         log = run_replay(sim, ctrl, traj, approach=None, settle=scenario.settle, on_cycle=cb)
         timings[f"replay_{name}"] = time.perf_counter() - tw
-        runs[name] = ControllerRun(name, log, _metrics(name, log, scenario, sim.true_params.m))
+        runs[name] = ControllerRun(name, log, _metrics(name, log, scenario, sim.true_params.m, ctrl))
     timings["simulations"] = time.perf_counter() - t_sim
     timings["simulated_time_per_controller"] = float(traj.duration + scenario.settle)
     result = ExperimentResult(scenario, demo, truth, traj, runs, timings, m_true=sim.true_params.m,

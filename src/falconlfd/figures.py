@@ -12,6 +12,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from ._io import atomic_path
+from .units import GRAMS_PER_MASS_UNIT
 
 __all__ = ["paper_figures", "run_log_figure", "PLOT_FORMATS", "PAPER_FIGURES"]
 
@@ -64,15 +65,15 @@ def _finish_time_plot(plt, fig, ax, events, ylabel: str, title: str, path: pathl
     return saved
 
 
-def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, m_bar: float,
+def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, m_bar: float | None = None,
                   m_true: float | None = None, events=()) -> list[pathlib.Path]:
     """Write ``positions_velocities.png``, ``paths_3d.png``, ``s_norm.png`` and
     ``payload_estimate.png`` into ``out``; return their paths.
 
     ``logs`` maps a controller name to its :class:`~falconlfd.loop.RunLog`; reproduced
     curves use the simulator's true state when the log has it, else the estimates. The
-    true gamma is drawn when ``m_true`` (the plant's effector mass without payload) is
-    given and the logs carry the true payload.
+    payload figure is in grams of toy (``payload_estimate_g``), with the true toy when the
+    logs carry it; ``m_bar`` and ``m_true`` are accepted for compatibility and unused.
     """
     plt = _plt()
     out = pathlib.Path(out)
@@ -138,28 +139,40 @@ def paper_figures(trajectory, logs: Mapping[str, object], out: pathlib.Path, *, 
         files.append(_finish_time_plot(plt, fig, ax, events, "|s| (mm/s)",
                                        "Error module |s| = |e_dot + Lambda e|", out / "s_norm.png"))
 
-    # Fig. 6: payload estimate gamma_hat and the true gamma (only with a controller that has one)
-    with_g = {n: lg for n, lg in logs.items() if np.any(np.isfinite(np.asarray(lg.gamma_hat)[_rows(lg)]))}
+    # Fig. 6: the payload estimate in grams of toy beside the true toy (controllers that have one)
+    def grams(log):
+        g = getattr(log, "payload_estimate_g", None)
+        return None if g is None else np.asarray(g)[_rows(log)]
+
+    with_g = {n: lg for n, lg in logs.items()
+              if grams(lg) is not None and np.any(np.isfinite(grams(lg)))
+              and np.any(np.isfinite(np.asarray(lg.gamma_hat)[_rows(lg)]))}
     if not with_g:
         return files
     fig, ax = plt.subplots(figsize=(8, 3.5))
     drawn_truth = False
     for name, log in with_g.items():
         sl = _rows(log)
-        g = np.asarray(log.gamma_hat)[sl]
+        g = grams(log)
         t = np.asarray(log.t)[sl]
-        if np.any(np.isfinite(g)):
-            c, ls = _STYLE.get(name, (None, "-"))
-            ax.plot(t, g, color=c, lw=1.3, ls="-" if name == "adaptive" else ls, label=f"{name}: gamma_hat")
+        c, ls = _STYLE.get(name, (None, "-"))
+        ax.plot(t, g, color=c, lw=1.3, ls="-" if name == "adaptive" else ls, label=f"{name}: estimated toy")
+        flags = getattr(log, "payload_flags", None)
+        if flags is not None:
+            fl = np.asarray(flags)[sl]
+            bound = (fl & 12) != 0
+            if bound.any():
+                ax.plot(t[bound], g[bound], "rx", ms=3, label=f"{name}: at a bound")
+            unc = (fl & 2) != 0
+            if unc.any():
+                ax.plot(t[unc], g[unc], ".", color="orange", ms=2, label=f"{name}: uncertain (rest)")
         payload = getattr(log, "truth_payload", None)
-        if m_true is not None and payload is not None and not drawn_truth \
-                and np.all(np.isfinite(np.asarray(payload)[sl])):
-            ax.plot(t, (m_true + np.asarray(payload)[sl]) / m_bar, "k-", lw=1.0, alpha=0.7,
-                    label="true gamma = m / m_bar")
+        if payload is not None and not drawn_truth and np.all(np.isfinite(np.asarray(payload)[sl])):
+            ax.plot(t, np.asarray(payload)[sl] * GRAMS_PER_MASS_UNIT, "k-", lw=1.0, alpha=0.7,
+                    label="true toy")
             drawn_truth = True
-    ax.set_ylim(-0.05, 1.05)
-    title = "Payload estimate (gamma_hat = m_hat / m_bar)"
-    files.append(_finish_time_plot(plt, fig, ax, events, "gamma", title, out / "payload_estimate.png"))
+    title = "Payload estimate (grams of toy: estimated mass minus the unloaded mass)"
+    files.append(_finish_time_plot(plt, fig, ax, events, "toy (g)", title, out / "payload_estimate.png"))
     return files
 
 
@@ -188,9 +201,18 @@ def run_log_figure(log, path: pathlib.Path, *, title: str = "", torque_limit: fl
     axes[1].set_ylabel("|x - x_d| (mm)")
     k = 2
     if has_g:
-        axes[k].plot(t, np.asarray(log.gamma_hat)[:n], lw=1.2)
-        axes[k].set_ylim(-0.05, 1.05)
-        axes[k].set_ylabel("gamma_hat")
+        grams = getattr(log, "payload_estimate_g", None)
+        if grams is not None and np.any(np.isfinite(np.asarray(grams)[:n])):
+            axes[k].plot(t, np.asarray(grams)[:n], lw=1.2, label="estimated toy")
+            if log.has_truth:
+                axes[k].plot(t, np.asarray(log.truth_payload)[:n] * GRAMS_PER_MASS_UNIT, "k-", lw=0.8,
+                             label="true toy")
+            axes[k].set_ylabel("toy (g)")
+            axes[k].legend(fontsize=7)
+        else:  # a log written before the grams column
+            axes[k].plot(t, np.asarray(log.gamma_hat)[:n], lw=1.2)
+            axes[k].set_ylim(-0.05, 1.05)
+            axes[k].set_ylabel("gamma_hat")
         k += 1
     tau = np.asarray(log.tau)[:n]
     for j in range(3):

@@ -478,7 +478,8 @@ def identify(plant, *, duration: float = 20.0, seed: int = 0, controller=None,
 
     spec = replace(spec or ExcitationSpec(), duration=float(duration))
     exc = Excitation(spec, seed=seed)
-    ctrl = controller if controller is not None else make_controller("computed_torque")
+    # no rate filter: the fit wants the motion free of the filter's slower closed loop
+    ctrl = controller if controller is not None else make_controller("computed_torque", rate_filter_hz=0.0)
     if safety is None:
         safety = SafetyLimits(torque=spec.torque_limit, speed=max(2.0 * spec.max_speed, 0.1),
                               workspace_margin=0.002)

@@ -45,6 +45,14 @@ class ControllerState:
         Payload estimate in [0, 1] (m_hat = gamma_hat m_bar); NaN if not adaptive.
     m_hat : float
         Mass used by the controller (count s^2/m^2).
+    payload_g : float
+        Estimated toy in grams: m_hat minus the model's unloaded mass, times 0.1 g; NaN
+        without a payload estimate (0 for controllers at nominal mass).
+    payload_flags : int
+        Bits about the estimate (adaptive controllers): 1 holding (the grip is meant to
+        rest), 2 uncertain (pushed off the reference while holding: the toy may have
+        changed unseen; cleared after some motion), 4 at the lower bound, 8 at the upper
+        bound of its range.
     """
 
     t: float = 0.0
@@ -55,6 +63,8 @@ class ControllerState:
     tau: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gamma_hat: float = float("nan")
     m_hat: float = float("nan")
+    payload_g: float = float("nan")
+    payload_flags: int = 0
 
 
 @runtime_checkable

@@ -9,12 +9,16 @@ velocity :math:`\dot x = J^{-1}\dot q`, then the control law of
 
 Gains and their justification (docs/control.md has the full argument):
 
-* ``K_d = 20 I``, ``k = 500``, ``gamma_hat(0) = 0.5``: the paper's values.
-* ``m_bar = 2 m = 972`` (mass units, about 97 g): with it the paper's ``gamma_hat(0) = 0.5``
-  is exactly the identified unloaded effector (Table 1's m = 486), and gamma in [0, 1]
-  spans payloads from -49 g to +49 g around it, enough for the toys of the experiment
-  (40 g) while keeping the estimate's range, and so the worst-case feedforward error,
-  bounded.
+* ``K_d = 20 I``: the paper's value.
+* The estimate's range follows from the device (:mod:`falconlfd.control.payload`): from
+  no toy (less a 10 g slack) up to the heaviest toy the torque limit holds with a margin,
+  ``m_bar = m + max toy``; the estimate starts at no toy. ``k`` is scaled with ``m_bar``
+  so that the mass adapts exactly as fast as with the paper's ``k = 500`` at
+  ``m_bar = 2 m = 972`` (``m_bar^2 / k`` is the mass's adaptation gain).
+* Noise and rest (docs/control.md): the error rate that drives the feedforward's
+  ``-Lambda e_dot`` and the adaptation is low-passed (:data:`DEFAULT_RATE_FILTER_HZ`); the
+  adaptation holds while the reference rests and flags the estimate uncertain when the
+  grip is pushed off it meanwhile, until the grip has moved again for a while.
 * ``Lambda``: the bandwidth of the sliding variable. Larger Lambda means smaller position
   error for the same s, but multiplies position quantisation (0.04 mm a tick) into s and
   the update law. See :data:`DEFAULT_LAMBDA`.
@@ -33,8 +37,11 @@ from ..estimation import VelocityEstimator
 from ..kinematics import FK_SETTINGS, forward_kinematics
 from ..plant import Reading
 from ..tracker import EncoderTracker
+from ..units import GRAMS_PER_MASS_UNIT
 from . import laws
+from . import payload as _payload
 from .base import ControllerState
+from .payload import DEFAULT_MIN_TOY_GRAMS, DEFAULT_TORQUE_LIMIT
 
 __all__ = [
     "ControllerError",
@@ -46,6 +53,11 @@ __all__ = [
     "make_controller",
     "CONTROLLERS",
     "DEFAULT_LAMBDA",
+    "DEFAULT_RATE_FILTER_HZ",
+    "FLAG_HOLDING",
+    "FLAG_UNCERTAIN",
+    "FLAG_AT_LOWER",
+    "FLAG_AT_UPPER",
 ]
 
 #: Default Lambda (1/s) for every axis; see docs/control.md for the trade-off measured.
@@ -53,6 +65,21 @@ DEFAULT_LAMBDA = 150.0
 #: Default dead zone of the adaptation on |s| (m/s): one encoder tick (0.04 mm) times the
 #: default Lambda, plus the FOAW rate noise, is about the resolution of s.
 DEFAULT_DEAD_ZONE = 0.005
+#: Cutoff (Hz) of the first-order low-pass on the error rate e_dot used by the feedforward
+#: and the adaptation (0 disables it); see docs/control.md for the measurements.
+DEFAULT_RATE_FILTER_HZ = 20.0
+#: Reference speed (m/s) below which the grip is meant to rest and the adaptation holds.
+DEFAULT_REST_SPEED = 0.002
+#: Seconds of motion after which an estimate flagged uncertain at rest is trusted again.
+DEFAULT_RESOLVE_TIME = 0.5
+#: Share of the adaptation gain while an estimate flagged uncertain at rest is resolved.
+RESOLVE_GAIN = 0.4
+#: Seconds of rest after a motion before a push off the reference flags the estimate.
+SETTLE_TIME = 0.3
+#: The mass's adaptation gain m_bar^2 / k of the paper's k = 500 at m_bar = 2 x 486.
+PAPER_MASS_GAIN = 972.0 ** 2 / 500.0
+#: Bits of ControllerState.payload_flags (and the run log's payload_flags column).
+FLAG_HOLDING, FLAG_UNCERTAIN, FLAG_AT_LOWER, FLAG_AT_UPPER = 1, 2, 4, 8
 #: Names accepted by :func:`make_controller`.
 CONTROLLERS = ("adaptive", "computed_torque", "pd", "gravity")
 
@@ -147,12 +174,32 @@ class TrackingController(_Measured):
         Diagonal of Lambda (1/s).
     K_d : float or (3,)
         Diagonal of K_d: Cartesian force per unit of s (count s/m^2 in the model's units).
-    k : float
-        Adaptation constant of the Lyapunov function (larger is slower).
-    gamma0 : float
-        Initial payload estimate gamma_hat(0) in [0, 1].
+    k : float, optional
+        Adaptation constant of the Lyapunov function (larger is slower); default
+        ``m_bar**2 / PAPER_MASS_GAIN`` (the paper's k = 500 at m_bar = 972).
+    gamma0 : float, optional
+        Initial payload estimate gamma_hat(0) in [gamma_lo, 1]; default no toy,
+        ``params.m / m_bar``.
     m_bar : float, optional
-        Largest mass m can have; default ``2 * params.m``.
+        Largest mass m can have; default ``params.m`` plus the heaviest toy
+        (``max_toy_grams``).
+    max_toy_grams : float, optional
+        Heaviest toy (g); default :func:`~falconlfd.control.payload.max_toy_grams` of the
+        model at ``torque_limit`` (over ``points`` when given, else the workspace).
+    min_toy_grams : float
+        Lower end of the estimate in grams of toy (a slack below no toy), so
+        ``gamma_lo = (params.m + min_toy) / m_bar``.
+    torque_limit : float
+        Torque clamp (counts) the range is computed for.
+    points : array-like, shape (N, 3), optional
+        Where the grip will go (a trajectory's positions), for the default range.
+    rate_filter_hz : float
+        Cutoff of the low-pass on the error rate of the feedforward and the adaptation
+        (0: off). See :data:`DEFAULT_RATE_FILTER_HZ`.
+    rest_speed : float
+        Reference speed (m/s) under which the adaptation holds (0: never holds).
+    resolve_time : float
+        Seconds of motion that clear the uncertain flag.
     adapt : bool
         Whether gamma_hat is adapted (False: computed torque at ``gamma0``).
     law : {"consistent", "paper"}
@@ -180,7 +227,11 @@ class TrackingController(_Measured):
     name = "tracking"
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *, Lambda=DEFAULT_LAMBDA, K_d=20.0,
-                 k: float = 500.0, gamma0: float = 0.5, m_bar: float | None = None, adapt: bool = True,
+                 k: float | None = None, gamma0: float | None = None, m_bar: float | None = None,
+                 adapt: bool = True, max_toy_grams: float | None = None,
+                 min_toy_grams: float = DEFAULT_MIN_TOY_GRAMS, torque_limit: float = DEFAULT_TORQUE_LIMIT,
+                 points=None, rate_filter_hz: float = DEFAULT_RATE_FILTER_HZ,
+                 rest_speed: float = DEFAULT_REST_SPEED, resolve_time: float = DEFAULT_RESOLVE_TIME,
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
                  friction_eps: float = 0.05, friction_correction_eps: float | None = 0.1,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
@@ -188,13 +239,34 @@ class TrackingController(_Measured):
         super().__init__(params, estimator, fk_tol, dt)
         self.Lambda = _diag3(Lambda, "Lambda")
         self.K_d = _diag3(K_d, "K_d")
-        if not (k > 0 and math.isfinite(k)):
-            raise InputError(f"adaptation constant k must be positive, got {k!r}")
-        if not (0.0 <= gamma0 <= 1.0):
-            raise InputError(f"gamma0 must be in [0, 1], got {gamma0!r}")
-        self.m_bar = 2.0 * params.m if m_bar is None else float(m_bar)
+        if m_bar is None:
+            if max_toy_grams is None:
+                max_toy_grams = _payload.max_toy_grams(params, torque_limit, points=points)
+            elif not (math.isfinite(max_toy_grams) and max_toy_grams > 0):
+                raise InputError(f"max_toy_grams must be a positive number of grams, got {max_toy_grams!r}")
+            m_bar = params.m + max_toy_grams / GRAMS_PER_MASS_UNIT
+        self.m_bar = float(m_bar)
         if not (self.m_bar > 0 and math.isfinite(self.m_bar)):
             raise InputError(f"m_bar must be positive, got {m_bar!r}")
+        if not (math.isfinite(min_toy_grams) and min_toy_grams <= 0):
+            raise InputError(f"min_toy_grams must be a number of grams <= 0, got {min_toy_grams!r}")
+        self.gamma_lo = max(0.0, (params.m + min_toy_grams / GRAMS_PER_MASS_UNIT) / self.m_bar)
+        if k is None:
+            k = self.m_bar ** 2 / PAPER_MASS_GAIN
+        if not (k > 0 and math.isfinite(k)):
+            raise InputError(f"adaptation constant k must be positive, got {k!r}")
+        if gamma0 is None:
+            gamma0 = min(params.m / self.m_bar, 1.0)
+        if not (0.0 <= gamma0 <= 1.0):
+            raise InputError(f"gamma0 must be in [0, 1], got {gamma0!r}")
+        self.gamma_lo = min(self.gamma_lo, float(gamma0))
+        for name, v in (("rate_filter_hz", rate_filter_hz), ("rest_speed", rest_speed),
+                        ("resolve_time", resolve_time)):
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"{name} must be a non-negative number, got {v!r}")
+        self.rate_filter_hz = float(rate_filter_hz)
+        self.rest_speed = float(rest_speed)
+        self.resolve_time = float(resolve_time)
         if law not in _LAWS:
             raise InputError(f"update law must be 'consistent' or 'paper', got {law!r}")
         if friction not in _FRICTION_MODES:
@@ -221,33 +293,95 @@ class TrackingController(_Measured):
         self._e = np.empty(3)
         self._s = np.empty(3)
         self._tau = np.empty(3)
+        self._ed_f = np.zeros(3)
+        self._ed = np.empty(3)
+        self._filter_primed = False
+        self._uncertain = False
+        self._moving_for = 0.0
+        self._resting_for = 0.0
 
     @property
     def m_hat(self) -> float:
         """The mass the law uses now, gamma_hat * m_bar."""
         return self.gamma_hat * self.m_bar
 
+    @property
+    def max_toy_grams(self) -> float:
+        """Heaviest toy of the estimate's range (g)."""
+        return (self.m_bar - self.params.m) * GRAMS_PER_MASS_UNIT
+
     def reset(self, reading: Reading) -> None:
         super().reset(reading)
         self.gamma_hat = self.gamma0
-        self.state.gamma_hat = self.gamma_hat
-        self.state.m_hat = self.m_hat
+        self._filter_primed = False
+        self._ed_f[:] = 0.0
+        self._uncertain = False
+        self._moving_for = 0.0
+        self._resting_for = 0.0
+        self._publish()
+
+    def _publish(self) -> None:
+        st = self.state
+        st.gamma_hat = self.gamma_hat
+        st.m_hat = self.m_hat
+        st.payload_g = (self.m_hat - self.params.m) * GRAMS_PER_MASS_UNIT
+        flags = 0
+        if self.adapt:
+            tol = 1e-6
+            if self.gamma_hat <= self.gamma_lo + tol:
+                flags |= FLAG_AT_LOWER
+            if self.gamma_hat >= 1.0 - tol:
+                flags |= FLAG_AT_UPPER
+            if self._holding:
+                flags |= FLAG_HOLDING
+            if self._uncertain:
+                flags |= FLAG_UNCERTAIN
+        st.payload_flags = flags
+
+    _holding = False
 
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
         h = self._measure(reading)
+        ed = self._ed
+        np.subtract(self._v, xd_d, out=ed)
+        if self.rate_filter_hz > 0 and self._filter_primed:
+            a = 1.0 - math.exp(-2.0 * math.pi * self.rate_filter_hz * h)
+            self._ed_f += a * (ed - self._ed_f)
+        else:
+            self._ed_f[:] = ed
+            self._filter_primed = True
+        # rest: the reference is still, stiction hides the payload; hold the estimate
+        speed = math.sqrt(float(xd_d[0]) ** 2 + float(xd_d[1]) ** 2 + float(xd_d[2]) ** 2)
+        holding = self.adapt and speed < self.rest_speed
+        self._holding = holding
+        # resolving an uncertain estimate: the error gathered at rest arrives all at once, so
+        # the adaptation runs at RESOLVE_GAIN of its gain until the flag clears
+        k_eff = self.k / RESOLVE_GAIN if (self._uncertain and not holding) else self.k
         ok, self.gamma_hat = laws.tracking_step(
             self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
-            self.gamma_hat, self.m_bar, self.k, self._law, self.adapt, h, self.dead_zone, self._fmode,
+            self.gamma_hat, self.m_bar, k_eff, self._law, self.adapt, h, self.dead_zone, self._fmode,
             self.friction_eps, self.friction_correction_eps,
-            self.estimator.qd, self._e, self._s, self._tau)
+            self.estimator.qd, self._e, self._s, self._tau, self._ed_f, self.gamma_lo, holding)
         if not ok:
             raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")
+        if holding:
+            self._moving_for = 0.0
+            self._resting_for += h
+            # pushed off the reference while resting (not the settling just after a motion):
+            # the payload may have changed unseen
+            sf = self._ed_f + self.Lambda * self._e
+            if self._resting_for > SETTLE_TIME and float(sf @ sf) > (2.0 * max(self.dead_zone, 1e-3)) ** 2:
+                self._uncertain = True
+        elif self.adapt:
+            self._resting_for = 0.0
+            self._moving_for += h
+            if self._uncertain and self._moving_for >= self.resolve_time:
+                self._uncertain = False
         st = self.state
         st.e = self._e.copy()
         st.s = self._s.copy()
         st.tau = self._tau.copy()
-        st.gamma_hat = self.gamma_hat
-        st.m_hat = self.m_hat
+        self._publish()
         return st.tau
 
 
@@ -263,9 +397,6 @@ class ComputedTorqueController(TrackingController):
     name = "computed_torque"
 
     def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, **options) -> None:
-        options.setdefault("m_bar", 2.0 * params.m)
-        m_bar = options["m_bar"]
-        options.setdefault("gamma0", params.m / m_bar)
         options["adapt"] = False
         super().__init__(params, **options)
 

@@ -66,8 +66,8 @@ def rates(qd, x, J, v, Jd):
 
 @K.jit
 def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar, k, law, adapt, h,
-                  dead_zone, fric_mode, eps, eps_c, qd_est, e, s, tau):
-    """One step of the tracking law: update gamma_hat, then the torque into ``tau``.
+                  dead_zone, fric_mode, eps, eps_c, qd_est, e, s, tau, ed_f, gamma_lo, hold):
+    r"""One step of the tracking law: update gamma_hat, then the torque into ``tau``.
 
     ``P`` is :func:`falconlfd.dynamics.params_vector` of the nominal model, ``Lam`` and
     ``Kd`` the diagonals of Lambda and K_d, ``h`` the time since the last step. The
@@ -80,31 +80,38 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
     ``max(0, 1 - dead_zone / |s|)``, so the estimate stops drifting while |s| is at the
     level of the sensor's resolution (0 disables it). ``eps`` and ``eps_c`` are the
     friction compensation's smoothing rates (rad/s) of the desired motion and of the
-    correction (mode 4). Writes e and s. Returns
-    ``(ok, gamma_hat_new)``.
+    correction (mode 4). ``ed_f`` (3,) is the low-passed error rate
+    :math:`\dot e_f`: it replaces :math:`\dot e` in :math:`\ddot x_r = \ddot x_d - \Lambda
+    \dot e_f` (feedforward and regressor) and in the adaptation's sliding variable
+    :math:`s_f = \dot e_f + \Lambda e` (pass the raw :math:`\dot e` to disable the filter);
+    the feedback ``-K_d s`` uses the raw ``s``. The estimate is projected onto
+    ``[gamma_lo, 1]``; ``hold`` freezes it (the grip is meant to rest). Writes e and s.
+    Returns ``(ok, gamma_hat_new)``.
     """
     c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
     xr_d = np.empty(3)
     xr_dd = np.empty(3)
+    sf = np.empty(3)
     for i in range(3):
         e[i] = x[i] - x_d[i]
         ed = v[i] - xd_d[i]
         s[i] = ed + Lam[i] * e[i]
+        sf[i] = ed_f[i] + Lam[i] * e[i]
         xr_d[i] = xd_d[i] - Lam[i] * e[i]
-        xr_dd[i] = xdd_d[i] - Lam[i] * ed
-    if adapt:
-        if law == 0:  # consistent form (FALCON.md section 7)
-            rate = -(m_bar / k) * (s[0] * xr_dd[0] + s[1] * (xr_dd[1] + g) + s[2] * xr_dd[2])
+        xr_dd[i] = xdd_d[i] - Lam[i] * ed_f[i]
+    if adapt and not hold:
+        if law == 0:  # consistent form (FALCON.md section 7), on the filtered s
+            rate = -(m_bar / k) * (sf[0] * xr_dd[0] + sf[1] * (xr_dd[1] + g) + sf[2] * xr_dd[2])
         else:  # paper eq. (15) as printed
-            rate = -(m_bar * (s[0] * xdd_d[0] + s[1] * xdd_d[1] + s[2] * xdd_d[2]) + g * s[1]) / k
+            rate = -(m_bar * (sf[0] * xdd_d[0] + sf[1] * xdd_d[1] + sf[2] * xdd_d[2]) + g * sf[1]) / k
         if dead_zone > 0.0:
-            ns = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+            ns = math.sqrt(sf[0] * sf[0] + sf[1] * sf[1] + sf[2] * sf[2])
             rate = 0.0 if ns <= dead_zone else rate * (1.0 - dead_zone / ns)
         gamma_hat = gamma_hat + h * rate
-        if gamma_hat > 1.0:  # projection onto [0, 1]
+        if gamma_hat > 1.0:  # projection onto [gamma_lo, 1]
             gamma_hat = 1.0
-        elif gamma_hat < 0.0:
-            gamma_hat = 0.0
+        elif gamma_hat < gamma_lo:
+            gamma_hat = gamma_lo
     m_hat = gamma_hat * m_bar
     # Cartesian part through J^-T: m_hat (x_ddot_r + g) - K_d s
     fx = m_hat * xr_dd[0] - Kd[0] * s[0]

@@ -106,6 +106,8 @@ def _log_state(log: RunLog, k: int, st) -> None:
     log.tau[k] = st.tau
     log.gamma_hat[k] = st.gamma_hat
     log.m_hat[k] = st.m_hat
+    log.payload_estimate_g[k] = st.payload_g
+    log.payload_flags[k] = st.payload_flags
 
 
 class _LinkCounter:

@@ -44,6 +44,9 @@ _COLUMNS: dict[str, tuple[tuple[int, ...], Any, str, str]] = {
     "tau": ((3,), np.float64, "count", "torque commanded (model counts, before the firmware clamp)"),
     "gamma_hat": ((), np.float64, "1", "payload estimate, m_hat = gamma_hat m_bar"),
     "m_hat": ((), np.float64, "count s^2/m^2", "mass used by the controller"),
+    "payload_estimate_g": ((), np.float64, "g", "estimated toy: m_hat minus the model's unloaded mass"),
+    "payload_flags": ((), np.uint8, "1", "estimate bits: 1 holding at rest, 2 uncertain, 4 at the lower "
+                                          "bound, 8 at the upper bound"),
     "wall": ((), np.float64, "s", "wall-clock start of the cycle, from the first cycle"),
     "period": ((), np.float64, "s", "wall[k] - wall[k-1] (NaN in row 0)"),
     "overrun": ((), np.bool_, "1", "the cycle's work ended after the next deadline"),
@@ -104,6 +107,8 @@ class RunLog:
     tau: np.ndarray
     gamma_hat: np.ndarray
     m_hat: np.ndarray
+    payload_estimate_g: np.ndarray
+    payload_flags: np.ndarray
     wall: np.ndarray
     period: np.ndarray
     overrun: np.ndarray
