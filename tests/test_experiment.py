@@ -80,7 +80,7 @@ def test_settle_time():
     (["--controllers", "adaptive,mpc"], "--controllers"),
     (["--law", "other"], "--law"),
     (["--friction", "grease"], "--friction"),
-    (["--toy-grams", "900"], "heavier than"),
+    (["--toy-grams", "300"], "heavier than"),
 ])
 def test_cli_misuse_exits_2(tmp_path, capsys, args, match):
     assert main(["experiment", "paper", "--out", str(tmp_path), "--no-plots", *args]) == 2
@@ -126,14 +126,13 @@ def test_experiment_refuses_to_replace_earlier_results_without_force(tmp_path, c
     code = main(["experiment", "paper", "--out", str(out), "--no-plots", "--controllers", "pd"])
     assert code == 2 and "already exists; pass --force" in capsys.readouterr().err
     assert (out / "metrics.json").read_bytes() == before
-    # the bound report is in metrics.json: in the paper's run the estimate overshoots to its upper
-    # bound for a moment after the toy arrives (found by this report), and leaves it again
+    # the bound report is in metrics.json. With the range from the torque limit (up to about
+    # 200 g on this trajectory) the estimate no longer hits its upper bound after the toy
+    # arrives; after the toy is removed it undershoots to the lower bound (-10 g) for about
+    # 0.1 s, and leaves it again
     bound = paper_run[1]["controllers"]["adaptive"]["gamma_hat_at_bound"]
-    assert bound["lower_s"] == 0.0 and bound["at_end"] is None
-    if bound["upper_s"] > 0:
-        assert bound["first_s"] > 1.5 and "upper bound 1" in bound["message"]
-    else:
-        assert bound["message"] is None
+    assert bound["upper_s"] == 0.0 and bound["at_end"] is None
+    assert bound["lower_s"] < 0.3
 
 
 def test_no_quantize_changes_what_the_controllers_read(tmp_path):

@@ -82,8 +82,11 @@ class StatusLine:
         parts = [f"{self.label}t {log.t[k]:7.3f} s", f"{rate:7.0f} Hz", f"overruns {self._overruns}",
                  f"x ({x[0]:6.1f}, {x[1]:6.1f}, {x[2]:6.1f}) mm"]
         if g == g and self.adapts:
-            pinned = " AT BOUND" if g <= 0.0 or g >= 1.0 else ""
-            parts.append(f"gamma_hat {g:.3f}{pinned} (m_hat {m:.0f})")
+            grams = log.payload_estimate_g[k]
+            flags = int(log.payload_flags[k])
+            pinned = " AT BOUND" if flags & 12 else ""
+            unsure = " uncertain (at rest)" if flags & 2 else ""
+            parts.append(f"toy {grams:+6.1f} g{pinned}{unsure} (gamma_hat {g:.3f}, m_hat {m:.0f})")
         sys.stderr.write("\r" + "  ".join(parts) + "   ")
         sys.stderr.flush()
         self._shown = True
@@ -508,6 +511,10 @@ def replay(
         help="sim/mujoco: the wall is taken away this long after the first touch "
              f"{caps(0.01, TIME_CAP, 's')}.",
         callback=bounded(0.01, TIME_CAP, "s"))] = 1.5,
+    max_toy_grams: Annotated[float | None, typer.Option(
+        help="Heaviest toy of the payload estimate's range (g); default: what --torque-limit holds "
+             "on this trajectory with a 30 % margin (docs/control.md) [above 0, at most 1000 g].",
+        callback=bounded(0.0, 1000.0, "g", lo_open=True))] = None,
     force: Force = False,
 ) -> None:
     """Replay a trajectory: move smoothly to its start, then follow it with the chosen controller.
@@ -584,7 +591,11 @@ def replay(
         time_scale = TimeScale(tau0=float(traj.t[0]))
         ctrl = ImpedanceController.for_task(traj, params, time_scale=time_scale)
     else:
-        ctrl = make_controller(controller.value, params=params)
+        range_opts = {} if controller.value == "pd" else {
+            "max_toy_grams": max_toy_grams, "points": traj.x, "torque_limit": float(torque_limit)}
+        ctrl = make_controller(controller.value, params=params, **range_opts)
+        if controller.value == "adaptive":
+            _say(f"payload range: no toy to {ctrl.max_toy_grams:.0f} g")
     adapts = bool(getattr(ctrl, "adapt", False))
     _say("model: " + (f"profile of {chosen.device or kind}" if chosen is not None
                       else "Table 1 (no profile)"))
@@ -634,7 +645,8 @@ def replay(
     if te is not None and error is None:
         msg = f"tracking error: rms {te[0] * 1e3:.3f} mm, max {te[1] * 1e3:.3f} mm"
         if adapts:
-            msg += f"; final gamma_hat {log.gamma_hat[log.n - 1]:.3f} (m_hat {log.m_hat[log.n - 1]:.0f})"
+            msg += (f"; estimated toy at the end {log.payload_estimate_g[log.n - 1]:+.1f} g (gamma_hat "
+                    f"{log.gamma_hat[log.n - 1]:.3f}, m_hat {log.m_hat[log.n - 1]:.0f})")
         typer.echo(msg)
     if time_scale is not None:
         ev = ", ".join(f"{name} at {t:.3f} s" for t, name in ctrl.events) or "none"

@@ -18,7 +18,7 @@ app.add_typer(experiment_app, name="experiment")
 def paper(
     out: Annotated[pathlib.Path, typer.Option("--out", "-o", help="Output directory.")]
     = pathlib.Path("out/paper"),
-    toy_grams: Annotated[float, typer.Option(help="Toy mass (g) [0 to 400 g, and within m_bar].",
+    toy_grams: Annotated[float, typer.Option(help="Toy mass (g) [0 to 400 g, and within the payload range].",
                                              callback=bounded(0.0, 400.0, "g"))] = 40.0,
     toy_added: Annotated[float, typer.Option(help="When the toy is added (s of replay, within the run).",
                                              callback=bounded(0.0, 60.0, "s"))] = 1.5,
@@ -48,6 +48,13 @@ def paper(
     seed: Annotated[int, typer.Option(help="Seed: the same seed gives the same metrics.json "
                                       f"[0 to {2**32 - 1}].", min=0, max=2**32 - 1)] = 0,
     plots: Annotated[bool, typer.Option(help="Draw the four figures.")] = True,
+    max_toy_grams: Annotated[float | None, typer.Option(
+        help="Heaviest toy of the estimate's range (g); default: what the torque limit holds on the "
+             "trajectory with a margin (docs/control.md) [above 0, at most 1000 g].",
+        callback=bounded(0.0, 1000.0, "g", lo_open=True))] = None,
+    profile: Annotated[pathlib.Path | None, typer.Option(
+        help="Device profile whose identified model the controllers use (default: the installed "
+             "profile of 'sim' when there is one, else Table 1).")] = None,
     force: Force = False,
 ) -> None:
     """Demonstrate, fit, and replay with each controller while a toy is added and removed."""
@@ -68,10 +75,14 @@ def paper(
     # exact angles beside them (SimConfig.quantize alone changes nothing)
     sim = SimConfig(quantize=quantize, exact_angles=not quantize, friction=friction, noise_ticks=noise_ticks,
                     latency=latency, mismatch=mismatch, integer_torque=integer_torque)
+    from ..profile import find_profile, load_profile
+
     extra = {} if lambda_ is None else {"Lambda": lambda_}
+    prof = load_profile(profile) if profile is not None else find_profile("sim")
     scenario = Scenario(toy_grams=toy_grams, toy_added=toy_added,
                         toy_removed=None if toy_removed < 0 else toy_removed, controllers=names, law=law,
-                        sim=sim, seed=seed, **extra)
+                        sim=sim, seed=seed, max_toy_grams=max_toy_grams,
+                        params=prof.params if prof is not None else None, **extra)
     con = Console()
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=con, transient=True) as bar:
@@ -87,6 +98,12 @@ def paper(
         table.add_row(*row)
     con.print(table)
     for name, run in result.runs.items():
+        m = run.metrics
+        if "payload_estimate_g_end_of_phase" in m:
+            est = ", ".join(f"{g:+.1f}" for g in m["payload_estimate_g_end_of_phase"])
+            con.print(f"{name}: estimated toy at the end of each phase {est} g (range up to "
+                      f"{m.get('max_toy_grams', float('nan')):.0f} g; at a bound "
+                      f"{m['payload_at_bound_s']:.3f} s)")
         bound = run.metrics.get("gamma_hat_at_bound")
         if bound and bound.get("message"):
             con.print(f"note: {name}: {bound['message']}")
