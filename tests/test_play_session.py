@@ -207,8 +207,11 @@ def test_approach_payload_carry_over_and_leds(traj, back, tmp_path):
     s.start()
     summary = s.wait(60)
     t1, t2 = summary["tasks"]
-    assert t1["gamma_start"] == pytest.approx(0.5)  # the controller's gamma0, once per session
-    assert t2["gamma_start"] != pytest.approx(0.5) and t2["gamma_start"] > 0.5  # carried over
+    from falconlfd.control import make_controller
+
+    gamma0 = make_controller("adaptive").gamma0  # no toy (the payload range's default start)
+    assert t1["gamma_start"] == pytest.approx(gamma0)  # the controller's gamma0, once per session
+    assert t2["gamma_start"] != pytest.approx(gamma0) and t2["gamma_start"] > gamma0  # carried over
     assert abs(t2["gamma_start"] - t1["gamma_end"]) < 0.1
     runs = load_session_log(tmp_path / "log" / "session.h5", runs=True)["runs"]
     second = runs["number"] == 2
