@@ -32,15 +32,21 @@ def pin_one_core() -> None:
         pass
 
 
-def per_call(fn: Callable[[], object], *, number: int = 2000, repeat: int = 7) -> float:
-    """Median over ``repeat`` runs of the mean time of one call, in seconds."""
+def per_call(fn: Callable[[], object], *, number: int = 2000, repeat: int = 7,
+             clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median over ``repeat`` runs of the mean time of one call, in seconds.
+
+    ``clock`` is wall time by default; ``time.thread_time`` gives the CPU time of this
+    thread instead, which leaves out the time the thread waited for a core (on a shared,
+    loaded machine that is most of the wall time of a microsecond call).
+    """
     fn()  # warm up (compile, caches)
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(number):
             fn()
-        times.append((time.perf_counter() - t0) / number)
+        times.append((clock() - t0) / number)
     return statistics.median(times)
 
 

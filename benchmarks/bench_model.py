@@ -7,6 +7,7 @@ vectorised numpy path it falls back to (the one that runs without numba), in the
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 
@@ -29,50 +30,60 @@ def _one_point(rows: list[Row]) -> None:
     q0, q1, q2 = (float(c) for c in q)
     nx, ny, nz = (float(c) for c in near)
     tag = "compiled, numba" if K.JIT else "plain Python, numba absent"
+    wall: dict[str, float] = {}
+
+    def cpu(key: str, fn, number: int = 2000) -> float:
+        """CPU time per call (the verdicts); the wall time per call goes to ``wall``."""
+        wall[key] = per_call(fn, number=number)
+        return per_call(fn, number=number, clock=time.thread_time)
 
     # private kernels (no checks, scalars in, caller-owned outputs)
-    k_ikj = per_call(lambda: K.ik_jac(x, y, z, qo, J))
-    k_jd = per_call(lambda: K.jdot(x, y, z, xd, yd, zd, J, Jd))
-    k_fk = per_call(lambda: K.fk(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J))
+    k_ikj = cpu("k_ikj", lambda: K.ik_jac(x, y, z, qo, J))
+    k_jd = cpu("k_jd", lambda: K.jdot(x, y, z, xd, yd, zd, J, Jd))
+    k_fk = cpu("k_fk", lambda: K.fk(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J))
     it = K.fk(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J)[0]
     err = float(np.abs(po - p).max())
     # public API (checked, dispatching to the kernels when numba is present)
-    a_ik = per_call(lambda: kin.inverse_kinematics(p))
-    a_j = per_call(lambda: kin.jacobian(p))
-    a_jd = per_call(lambda: kin.jacobian_derivative(p, v))
-    a_fk = per_call(lambda: kin.forward_kinematics(q, near))
+    a_ik = cpu("a_ik", lambda: kin.inverse_kinematics(p))
+    a_j = cpu("a_j", lambda: kin.jacobian(p))
+    a_jd = cpu("a_jd", lambda: kin.jacobian_derivative(p, v))
+    a_fk = cpu("a_fk", lambda: kin.forward_kinematics(q, near))
     # the numpy path the public functions take without numba
-    n_ik = per_call(lambda: kin._inverse_kinematics_numpy(p), number=300)
-    n_j = per_call(lambda: kin._jacobian_numpy(p), number=300)
-    n_jd = per_call(lambda: kin._jacobian_derivative_numpy(p, v), number=300)
+    n_ik = cpu("n_ik", lambda: kin._inverse_kinematics_numpy(p), number=300)
+    n_j = cpu("n_j", lambda: kin._jacobian_numpy(p), number=300)
+    n_jd = cpu("n_jd", lambda: kin._jacobian_derivative_numpy(p, v), number=300)
     if K.JIT:  # the same kernels run as plain Python (what FALCONLFD_JIT=0 or no numba runs)
-        p_ikj = per_call(lambda: K.ik_jac.py_func(x, y, z, qo, J), number=300)
-        p_fk = per_call(lambda: K.fk.py_func(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J), number=100)
-        rows.append(Row("model", "kernel IK + J, compiled vs plain Python", p_ikj / k_ikj, "x faster",
-                        f"compiled {k_ikj * US:.2f} us; plain Python {p_ikj * US:.1f} us"))
-        rows.append(Row("model", "kernel warm FK, compiled vs plain Python", p_fk / k_fk, "x faster",
-                        f"compiled {k_fk * US:.2f} us; plain Python {p_fk * US:.1f} us"))
-    rows.append(Row("model", f"IK, public inverse_kinematics ({tag})", a_ik * US, "us/call",
-                    f"numpy path {n_ik * US:.1f} us"))
-    rows.append(Row("model", "J, public jacobian", a_j * US, "us/call",
-                    f"numpy path {n_j * US:.1f} us; kernel IK + J {k_ikj * US:.2f} us"))
-    rows.append(Row("model", "J_dot, public jacobian_derivative", a_jd * US, "us/call",
-                    f"numpy path {n_jd * US:.1f} us; kernel J + J_dot {k_jd * US:.2f} us"))
-    rows.append(Row("model", f"warm FK 0.1 mm -> 1e-9 m ({it} it., err {err:.0e} m), public",
-                    a_fk * US, "us/call", f"kernel {k_fk * US:.2f} us"))
+        p_ikj = cpu("p_ikj", lambda: K.ik_jac.py_func(x, y, z, qo, J), number=300)
+        p_fk = cpu("p_fk", lambda: K.fk.py_func(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J), number=100)
+        rows.append(Row("model", "kernel IK + J, compiled vs plain Python (CPU time)", p_ikj / k_ikj,
+                        "x faster", f"compiled {k_ikj * US:.2f} us; plain Python {p_ikj * US:.1f} us"))
+        rows.append(Row("model", "kernel warm FK, compiled vs plain Python (CPU time)", p_fk / k_fk,
+                        "x faster", f"compiled {k_fk * US:.2f} us; plain Python {p_fk * US:.1f} us"))
+    rows.append(Row("model", f"IK, public inverse_kinematics ({tag}), CPU time", a_ik * US, "us/call",
+                    f"numpy path {n_ik * US:.1f} us; wall {wall['a_ik'] * US:.2f} us"))
+    rows.append(Row("model", "J, public jacobian, CPU time", a_j * US, "us/call",
+                    f"numpy path {n_j * US:.1f} us; kernel IK + J {k_ikj * US:.2f} us; "
+                    f"wall {wall['a_j'] * US:.2f} us"))
+    rows.append(Row("model", "J_dot, public jacobian_derivative, CPU time", a_jd * US, "us/call",
+                    f"numpy path {n_jd * US:.1f} us; kernel J + J_dot {k_jd * US:.2f} us; "
+                    f"wall {wall['a_jd'] * US:.2f} us"))
+    rows.append(Row("model", f"warm FK 0.1 mm -> 1e-9 m ({it} it., err {err:.0e} m), public, CPU time",
+                    a_fk * US, "us/call", f"kernel {k_fk * US:.2f} us; wall {wall['a_fk'] * US:.2f} us"))
     total = (a_ik + a_j + a_jd + a_fk) * US
+    total_wall = (wall["a_ik"] + wall["a_j"] + wall["a_jd"] + wall["a_fk"]) * US
     kern = (k_ikj + k_jd + k_fk) * US
     numpy_total = (n_ik + n_j + n_jd) * US
-    rows.append(Row("model", "one point, public API: IK + J + J_dot + warm FK", total, "us",
-                    f"kernels {kern:.2f} us; numpy path (without FK) {numpy_total:.0f} us",
-                    "<= 5 us", verdict(total, 5)))
-    cm = per_call(lambda: dyn.cartesian_model(p, v))
-    cm_np = per_call(lambda: dyn._cartesian_model_numpy(p, v), number=300)
+    rows.append(Row("model", "one point, public API: IK + J + J_dot + warm FK, CPU time", total, "us",
+                    f"wall {total_wall:.2f} us; kernels {kern:.2f} us; numpy path (without FK) "
+                    f"{numpy_total:.0f} us", "<= 5 us", verdict(total, 5)))
+    cm = cpu("cm", lambda: dyn.cartesian_model(p, v))
+    cm_np = cpu("cm_np", lambda: dyn._cartesian_model_numpy(p, v), number=300)
     P_vec = dyn.params_vector(dyn.PAPER_PARAMETERS)
     M, S, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
-    cmk = per_call(lambda: K.cartesian_model(p, v, P_vec, 486.0, M, S, D, G))
-    rows.append(Row("model", "Cartesian model M_x, S_x, D_x, G_x, public cartesian_model", cm * US,
-                    "us/call", f"kernel {cmk * US:.2f} us; numpy path {cm_np * US:.1f} us"))
+    cmk = cpu("cmk", lambda: K.cartesian_model(p, v, P_vec, 486.0, M, S, D, G))
+    rows.append(Row("model", "Cartesian model M_x, S_x, D_x, G_x, public cartesian_model, CPU time", cm * US,
+                    "us/call", f"kernel {cmk * US:.2f} us; numpy path {cm_np * US:.1f} us; "
+                    f"wall {wall['cm'] * US:.2f} us"))
 
 
 def _batches(rows: list[Row]) -> None:
@@ -80,18 +91,19 @@ def _batches(rows: list[Row]) -> None:
     P = np.random.default_rng(0).uniform([-0.03, -0.03, 0.09], [0.03, 0.03, 0.14], (n, 3))
     Q, JJ = np.empty((n, 3)), np.empty((n, 3, 3))
 
-    def rate(fn):
-        return n / per_call(fn, number=3, repeat=5) / 1e6
+    def rate(fn, clock=time.thread_time):
+        return n / per_call(fn, number=3, repeat=5, clock=clock) / 1e6
 
     one = rate(lambda: kin.inverse_kinematics_and_jacobian(P))
+    one_wall = rate(lambda: kin.inverse_kinematics_and_jacobian(P), time.perf_counter)
     two = rate(lambda: (kin.inverse_kinematics(P), kin.jacobian(P)))
     kern = rate(lambda: K.ik_jac_batch(P, Q, JJ))
     base = rate(lambda: kin._inverse_kinematics_and_jacobian_numpy(P))
-    rows.append(Row("model", "batched IK + J, 100k points, public inverse_kinematics_and_jacobian", one,
-                    "M points/s", f"kernel {kern:.2f} M/s; vectorised numpy {base:.2f} M/s", ">= 5 M/s",
-                    verdict(one, 5, higher_is_better=True)))
-    rows.append(Row("model", "batched IK + J, 100k points, public inverse_kinematics then jacobian", two,
-                    "M points/s", f"vectorised numpy {base:.2f} M/s (one pass)", ">= 5 M/s",
+    rows.append(Row("model", "batched IK + J, 100k points, public inverse_kinematics_and_jacobian, CPU time",
+                    one, "M points/s", f"wall {one_wall:.2f} M/s; kernel {kern:.2f} M/s; vectorised numpy "
+                    f"{base:.2f} M/s", ">= 5 M/s", verdict(one, 5, higher_is_better=True)))
+    rows.append(Row("model", "batched IK + J, 100k points, public inverse_kinematics then jacobian, CPU time",
+                    two, "M points/s", f"vectorised numpy {base:.2f} M/s (one pass)", ">= 5 M/s",
                     verdict(two, 5, higher_is_better=True)))
 
 
