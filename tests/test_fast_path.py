@@ -209,3 +209,18 @@ def test_without_numba_the_numpy_path_gives_the_same_results(points, tmp_path):
     assert _rel(out["M"], dyn.cartesian_model(P[2], v).M_x) <= 1e-11
     err = _outcome(kin.inverse_kinematics, [0.0, 0.0, 0.3])[1]
     assert out["err"] == [err[0].__name__, err[1]]
+
+
+def test_cartesian_model_takes_lists_and_other_dtypes(points):
+    p, v = points[7], np.array([0.05, 0.0, -0.02])
+    ref = dyn._cartesian_model_numpy(p, v)
+    for pp, vv in ((list(p), list(v)), (p.astype(np.float32), v), (tuple(p), v.astype(np.float32))):
+        for got, want in zip(dyn.cartesian_model(pp, vv), dyn._cartesian_model_numpy(pp, vv), strict=True):
+            assert _rel(got, want) <= 1e-11
+    assert _rel(dyn.cartesian_model(list(p), list(v)).M_x, ref.M_x) <= 1e-12
+    got, want = _outcome(dyn.cartesian_model, [0.0, "a", 0.1], v), _outcome(dyn._cartesian_model_numpy,
+                                                                          [0.0, "a", 0.1], v)
+    assert got[0] == want[0] == "error" and got[1] == want[1]
+    got, want = _outcome(dyn.cartesian_model, [0.0, 0.0], "v"), _outcome(dyn._cartesian_model_numpy,
+                                                                         [0.0, 0.0], "v")
+    assert got[0] == want[0] == "error" and got[1] == want[1]

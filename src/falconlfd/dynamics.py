@@ -266,7 +266,10 @@ def cartesian_model(p: ArrayLike, v: ArrayLike, params: DynamicParameters = PAPE
     """
     K = _kin_mod._FAST if _kin_mod._FAST is not None else _load_fast()
     if K and type(params) is DynamicParameters:
-        pf, vf = _fast_vec(p), _fast_vec(v)
+        try:  # lists and other dtypes too; a conversion error is the numpy path's to raise
+            pf, vf = _fast_vec(_kin_mod._as_array(p)), _fast_vec(_kin_mod._as_array(v))
+        except (TypeError, ValueError):
+            pf = vf = None
         if pf is not None and vf is not None:
             M, S, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
             if K.cartesian_model_point(pf, vf, params._vector, M, S, D, G):
