@@ -1,15 +1,35 @@
-"""Device benchmarks: packet encode + decode, one driver exchange, and the 1 kHz real-time loop
-against the emulated Falcon (10 s, adaptive controller, safety layer on).
+"""Device benchmarks: the per-cycle costs of the device path, and the 1 kHz real-time loop
+against the emulated Falcon (issue 9's targets).
 
-Baselines measured in the same run: for the packets, a ``struct`` pack/unpack of the same
-three int16 values (what a binary protocol would cost); for the loop, the same 2 s loop
-holding its period with ``time.sleep`` alone (no spin).
+Rows:
+
+* packet encode + decode, one driver exchange, one emulated-Falcon step, and the per-cycle
+  costs of the reference (``Trajectory.reference``), of the scripted hand
+  (``MinimumJerkReach.position``) and of the recorder (``DemonstrationRecorder.append``);
+* a long real-time replay (default 60 s at 1 kHz; adaptive controller, safety layer with
+  the watchdog off so the whole schedule is measured) beside a *sleep-only baseline* in
+  the same run (the same pacer holding the same period with ``time.sleep`` alone, no
+  spin, no device, no work): period error p99 and max, missed deadlines per 10,000
+  (deadline ``t0 + k dt``, late by more than half a period or skipped);
+* real-time replays of the paper's trajectory in a row under the default safety limits
+  (watchdog 5 ms, heartbeat on): how many complete without a safety stop;
+* the paper's trajectory replayed in real time with 1 % of the replies dropped at random
+  beside the same replay without drops: tracking error (true position against the
+  reference, RMS over the trajectory rows), and the re-sends.
+
+Only the device benchmark: ``python benchmarks/run.py device`` (or this file directly:
+``python benchmarks/bench_device.py [--seconds 60] [--baseline 20] [--replays 20]``).
+The figures depend on the machine's load (printed as the load average before and after).
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import resource
 import struct
+import sys
+import time
 
 import numpy as np
 
@@ -19,14 +39,17 @@ from falconlfd.control import make_controller
 from falconlfd.device import emulated_falcon
 from falconlfd.device.falcon import FalconDevice
 from falconlfd.device.protocol import decode_status, encode_command, encode_status
-from falconlfd.loop import run_replay
-from falconlfd.safety import SafetyLimits
-from falconlfd.trajectory import Trajectory, minimum_jerk_trajectory
+from falconlfd.loop import LATE_FRACTION, PHASE_TRAJECTORY, run_replay
+from falconlfd.loop._realtime import _Pacer, _realtime_context
+from falconlfd.safety import SafetyLimits, SafetyStop
+from falconlfd.trajectory import minimum_jerk_trajectory
 from falconlfd.units import model_to_firmware
 
-
-def _line(p0, p1, T, dt=0.001) -> Trajectory:
-    return minimum_jerk_trajectory(p0, p1, T, rate=1.0 / dt)
+#: Defaults of the issue (override with environment variables for a quick look).
+SECONDS = float(os.environ.get("FALCONLFD_BENCH_SECONDS", "60"))
+BASELINE = float(os.environ.get("FALCONLFD_BENCH_BASELINE", "20"))
+REPLAYS = int(os.environ.get("FALCONLFD_BENCH_REPLAYS", "20"))
+DROP_RATE = 0.01
 
 
 class _Echo:
@@ -54,19 +77,80 @@ class _Echo:
         pass
 
 
-def _realtime_run(seconds: float, spin: float):
+def _schedule_stats(late: np.ndarray, slots: int, dt: float, period: np.ndarray) -> dict:
+    err = np.abs(period - dt)
+    missed = int(np.count_nonzero(late > LATE_FRACTION * dt)) + (slots - late.size)
+    return {"error_p99": float(np.percentile(err, 99)), "error_max": float(err.max()),
+            "missed": missed, "per_10k": 1e4 * missed / slots, "late_max": float(late.max())}
+
+
+def sleep_only_baseline(seconds: float, dt: float = 0.001) -> dict:
+    """The pacer alone holding ``dt`` with ``time.sleep`` (no spin, no work), same process state."""
+    n = int(round(seconds / dt))
+    wall = np.empty(n, dtype=np.int64)
+    late = np.empty(n)
+    slot = np.empty(n, dtype=np.int64)
+    meta: dict = {}
+    pacer = _Pacer(dt, True, spin=0.0)
+    with _realtime_context(True, 10, meta):
+        wall[0] = pacer.start()
+        late[0] = 0.0
+        slot[0] = 0
+        for k in range(1, n):
+            now = pacer.wait()
+            wall[k] = now
+            late[k] = (now - pacer.deadline) * 1e-9
+            slot[k] = pacer.slot
+    return _schedule_stats(late, int(slot[-1]) + 1, dt, np.diff(wall) * 1e-9)
+
+
+def _paper_trajectory():
+    from falconlfd.experiment import Scenario, _demonstrate
+
+    return _demonstrate(Scenario())[2]
+
+
+def long_run(seconds: float):
+    """A real-time replay of ``seconds`` against the emulated Falcon (watchdog off: the whole
+    schedule is measured rather than stopped at the first late cycle)."""
     start = (0.0, -0.03, 0.11)
     dev = emulated_falcon(seed=0, homed=True, realtime=True, link_options={"p0": start})
-    traj = _line(start, (0.0, 0.03, 0.13), seconds - 0.5)
-    # the watchdog is off here: this measures the schedule, it does not stop at the first late cycle
-    log = run_replay(dev, make_controller("adaptive"), traj, settle=0.5, safety=SafetyLimits(watchdog=None),
-                     spin=spin)
+    traj = minimum_jerk_trajectory(start, (0.0, 0.03, 0.13), seconds - 0.5, rate=1000.0)
+    ru0 = resource.getrusage(resource.RUSAGE_SELF)
+    log = run_replay(dev, make_controller("adaptive"), traj, settle=0.5, approach=0,
+                     safety=SafetyLimits(watchdog=None))
+    ru1 = resource.getrusage(resource.RUSAGE_SELF)
     dev.close()
-    return log
+    return log, ru1.ru_nivcsw - ru0.ru_nivcsw
 
 
-def run() -> list[Row]:
+def _tracking_rms(log) -> float:
+    sl = log.rows(PHASE_TRAJECTORY)
+    err = np.linalg.norm(log.truth_x[sl] - log.x_d[sl], axis=1)
+    return float(np.sqrt(np.mean(err ** 2)))
+
+
+def replay_paper(traj, *, seed: int, drop_rate: float = 0.0, limits: SafetyLimits | None = None):
+    """One real-time replay of the paper's trajectory (approach from the rest pose)."""
+    dev = emulated_falcon(seed=seed, homed=True, realtime=True, link_options={"drop_rate": drop_rate})
+    try:
+        return run_replay(dev, make_controller("adaptive"), traj, approach=1.0,
+                          safety=limits if limits is not None else SafetyLimits(heartbeat=True))
+    finally:
+        dev.close()
+
+
+def _attempt(traj, **kw):
+    """``(log, None)`` for a replay that completed, ``(partial log, trigger)`` for a safety stop."""
+    try:
+        return replay_paper(traj, **kw), None
+    except SafetyStop as exc:
+        return exc.run_log, exc.trigger
+
+
+def run(seconds: float = SECONDS, baseline: float = BASELINE, replays: int = REPLAYS) -> list[Row]:
     rows = []
+    load0 = os.getloadavg()
     forces = (1234, -2048, 77)
     status = encode_status((-520, 12, 300), 0x71)
     t_codec = per_call(lambda: (encode_command(forces, 2), decode_status(status)), number=20000)
@@ -88,31 +172,115 @@ def run() -> list[Row]:
     t_emu = per_call(lambda: emu.step(hold), number=2000, repeat=5)
     rows.append(Row("device", "emulated Falcon step (driver + byte-level link + simulator)", t_emu * 1e6,
                     "us"))
+    rows.extend(_per_cycle_costs())
 
-    base = _realtime_run(2.0, spin=0.0)
-    b = base.period_stats()
-    ru0 = resource.getrusage(resource.RUSAGE_SELF)
-    log = _realtime_run(10.0, spin=0.0004)
-    ru1 = resource.getrusage(resource.RUSAGE_SELF)
+    # the long run beside the sleep-only baseline
+    b = sleep_only_baseline(baseline)
+    log, preempted = long_run(seconds)
     st = log.period_stats()
     sched = ("SCHED_FIFO" if log.meta.get("sched_fifo") else "SCHED_OTHER") + \
         (", gc off" if log.meta.get("gc_disabled") else "")
-    baseline = (f"sleep only, 2 s: error p99 {b['error_p99'] * 1e6:.0f} us, "
-                f"max {b['error_max'] * 1e6:.0f} us, missed {int(b['missed'])}")
-    rows.append(Row("device", f"1 kHz loop vs emulated Falcon, 10 s real time ({sched}): period p50",
-                    st["period_p50"] * 1e6, "us"))
-    rows.append(Row("device", "  period error p99", st["error_p99"] * 1e6, "us", baseline, "<= 100 us",
+    base = (f"sleep only, {baseline:.0f} s: error p99 {b['error_p99'] * 1e6:.0f} us, "
+            f"max {b['error_max'] * 1e6:.0f} us, missed {b['per_10k']:.1f} / 10k")
+    what = f"1 kHz loop vs emulated Falcon, {seconds:.0f} s real time ({sched})"
+    rows.append(Row("device", f"{what}: period p50", st["period_p50"] * 1e6, "us"))
+    rows.append(Row("device", "  period error p99", st["error_p99"] * 1e6, "us", base, "<= 100 us",
                     verdict(st["error_p99"] * 1e6, 100.0)))
-    rows.append(Row("device", "  period error max", st["error_max"] * 1e6, "us"))
-    rows.append(Row("device", "  missed deadlines", st["missed"], "cycles", "", "0",
-                    verdict(st["missed"], 0.0)))
-    rows.append(Row("device", "  cycle work p50 (controller, exchange, log)", st["compute_p50"] * 1e6, "us",
+    rows.append(Row("device", "  period error max", st["error_max"] * 1e6, "us",
+                    f"sleep only {b['error_max'] * 1e6:.0f} us", "< 5000 us (watchdog)",
+                    verdict(st["error_max"] * 1e6, 4999.0)))
+    rows.append(Row("device", "  missed deadlines per 10,000", st["missed_per_10k"], "",
+                    f"{int(st['missed'])} of {int(st['slots'])} slots ({int(st['skipped'])} skipped); "
+                    f"sleep only {b['per_10k']:.1f}", "<= 1", verdict(st["missed_per_10k"], 1.0)))
+    rows.append(Row("device", "  cycle work p50 (exchange, controller, log)", st["compute_p50"] * 1e6, "us",
                     f"p99 {st['compute_p99'] * 1e6:.0f} us, max {st['compute_max'] * 1e6:.0f} us"))
-    rows.append(Row("device", "  involuntary context switches during the 10 s run",
-                    ru1.ru_nivcsw - ru0.ru_nivcsw, "", "preemptions (0 expected under SCHED_FIFO)"))
+    rows.append(Row("device", "  involuntary context switches during the run", preempted, "",
+                    "preemptions by other processes"))
+
+    # replays in a row, default safety limits
+    traj = _paper_trajectory()
+    stops: list[str] = []
+    worst = 0.0
+    done = 0
+    for i in range(replays):
+        lg, trig = _attempt(traj, seed=i)
+        done += trig is None
+        if trig is not None:
+            stops.append(f"#{i} {trig}")
+        worst = max(worst, lg.period_stats()["error_max"])
+    note = f"worst period error {worst * 1e3:.2f} ms" + (f"; stops: {', '.join(stops)}" if stops else "")
+    rows.append(Row("device", f"real-time replays of the paper's trajectory in a row ({traj.duration:.1f} s "
+                    "each, watchdog 5 ms, heartbeat)", done, f"of {replays}", note,
+                    f"{replays} of {replays}", verdict(done, replays, higher_is_better=True)))
+
+    # 1 % of the replies dropped at random, beside no drops (same seed)
+    clean, t0 = _attempt(traj, seed=100)
+    lossy, t1 = _attempt(traj, seed=100, drop_rate=DROP_RATE)
+    e0, e1 = _tracking_rms(clean), _tracking_rms(lossy)
+    ls = lossy.period_stats()
+    ended = "" if t0 is None and t1 is None else f"; STOPPED: clean {t0}, lossy {t1}"
+    rows.append(Row("device", f"replay with {DROP_RATE:.0%} of replies dropped: tracking error RMS", e1 * 1e3,
+                    "mm", f"no drops {e0 * 1e3:.3f} mm; {int(ls['retries'])} re-sent, {int(ls['lost'])} "
+                    f"lost, period error max {ls['error_max'] * 1e3:.2f} ms{ended}", "within 10 %",
+                    verdict(abs(e1 / e0 - 1.0), 0.10) if not ended else "MISSES"))
+    load1 = os.getloadavg()
+    rows.append(Row("device", "machine load average (1 min) before / after the device bench", load0[0], "",
+                    f"after {load1[0]:.2f}; {os.cpu_count()} CPUs"))
     return rows
 
 
+def _per_cycle_costs() -> list[Row]:
+    """What used to be timed asserts in the tests ("... is cheap"): per-call costs on the loop's path."""
+    import tempfile
+
+    from falconlfd.demonstrator import MinimumJerkReach
+    from falconlfd.storage import DemonstrationRecorder
+
+    rows = []
+    reach = MinimumJerkReach((0.005, -0.052, 0.108), (0.0, 0.05, 0.14), 1.0, seed=0)
+    ts = iter(np.arange(10**7) * 1e-4)
+    t_pos = per_call(lambda: reach.position(next(ts)), number=5000)
+    rows.append(Row("device", "scripted hand MinimumJerkReach.position, one time", t_pos * 1e6, "us"))
+    traj = minimum_jerk_trajectory((0.0, 0.0, 0.11), (0.0, 0.02, 0.13), 10.0, rate=1000.0)
+    rng = iter(np.random.default_rng(2).uniform(0, 10, 10**6).tolist())
+    t_ref = per_call(lambda: traj.reference(next(rng)), number=20000)
+    rows.append(Row("device", "Trajectory.reference, one time (10 s trajectory)", t_ref * 1e6, "us"))
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = DemonstrationRecorder(os.path.join(tmp, "bench.h5"), fsync_interval=None)
+        k = [0]
+        ticks = (1, 2, 3)
+
+        def append():
+            k[0] += 1
+            rec.append(k[0] * 1e-3, ticks, 0)
+
+        t_app = per_call(append, number=20000)
+        rec.discard()
+    rows.append(Row("device", "DemonstrationRecorder.append, one sample (journal flushes included)",
+                    t_app * 1e6, "us"))
+    return rows
+
+
+def main(argv: list[str]) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=SECONDS, help="length of the long real-time run (s)")
+    ap.add_argument("--baseline", type=float, default=BASELINE, help="length of the sleep-only baseline (s)")
+    ap.add_argument("--replays", type=int, default=REPLAYS, help="real-time replays in a row")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    table = Table(title="falconlfd device benchmark")
+    for col in ("what", "value", "unit", "baseline (same run)", "target", "verdict"):
+        table.add_column(col, overflow="fold")
+    for r in run(args.seconds, args.baseline, args.replays):
+        table.add_row(r.what, f"{r.value:.4g}", r.unit, r.baseline, r.target, r.verdict)
+    con = Console(width=160)
+    con.print(table)
+    con.print(f"{time.perf_counter() - t0:.0f} s")
+    return 0
+
+
 if __name__ == "__main__":
-    for r in run():
-        print(r)
+    sys.exit(main(sys.argv[1:]))

@@ -408,3 +408,84 @@ def test_write_zero_never_raises_even_on_system_exit():
 
     err = _write_zero(Exiting())
     assert isinstance(err, SystemExit)
+
+
+# ---- the recorder's writer thread (real time) ---------------------------------------------
+class ThreadRecorder(ListRecorder):
+    """Also notes the thread each sample is handed over from."""
+
+    def __init__(self):
+        super().__init__()
+        self.threads = set()
+
+    def append(self, t, ticks, buttons):
+        self.threads.add(threading.current_thread().name)
+        super().append(t, ticks, buttons)
+
+
+def test_real_time_recording_writes_from_its_own_thread():
+    clock = FakeClock()
+    dev, hand, t_stop = session_device(realtime=True, clock=clock)
+    rec = ThreadRecorder()
+    out = run_record(dev, rec, clock=clock)
+    assert out.stop_reason == "button" and rec.closed == 1
+    assert rec.threads == {"falconlfd-recorder"}  # never the loop's thread
+    assert out.log.meta["recorder_thread"] is True
+    assert out.samples == len(rec.samples)
+    t = np.array([s[0] for s in rec.samples])
+    np.testing.assert_allclose(np.diff(t), 0.001, atol=1e-9)  # every sample, in order
+    assert not [th for th in threading.enumerate() if th.name == "falconlfd-recorder"]
+
+
+def test_real_time_recording_keeps_its_journal_when_interrupted(tmp_path):
+    from falconlfd.storage import DemonstrationRecorder, load_demonstration
+
+    clock = FakeClock()
+    dev, _, _ = session_device(realtime=True, clock=clock)
+    rec = DemonstrationRecorder(tmp_path / "demo.h5")
+    recorded = [0]
+
+    def cb(log, k):
+        recorded[0] += log.phase[k] == PHASE_RECORDING
+        if recorded[0] == 250:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_record(dev, rec, on_cycle=cb, clock=clock)
+    assert load_demonstration(tmp_path / "demo.h5").n_samples == 250
+    assert dev.link.commands[-1].zero
+
+
+def test_the_writer_buffer_is_bounded_and_errors_reach_the_loop():
+    from falconlfd.loop._writer import RecorderBehindError, _RecorderWriter
+
+    gate = threading.Event()
+
+    class Stuck(ListRecorder):
+        def append(self, t, ticks, buttons):
+            gate.wait(10.0)  # a disk that stalled
+            super().append(t, ticks, buttons)
+
+    w = _RecorderWriter(Stuck(), capacity=4, period=0.001)
+    for i in range(4):
+        w.append(i * 1e-3, (1, 2, 3), 0)
+    with pytest.raises(RecorderBehindError, match="4 samples behind"):
+        w.append(0.004, (1, 2, 3), 0)  # never blocks the loop, never drops a sample silently
+    gate.set()
+    assert w.close() == ("demo", 4) and [s[0] for s in w.recorder.samples] == [0.0, 0.001, 0.002, 0.003]
+
+    class Full(ListRecorder):
+        def append(self, t, ticks, buttons):
+            raise OSError(28, "No space left on device")
+
+    w = _RecorderWriter(Full(), capacity=64, period=0.001)
+    w.append(0.0, (1, 2, 3), 0)
+    for _ in range(10000):  # wait (in real time) for the writer to meet the error
+        if w.error is not None:
+            break
+        threading.Event().wait(0.001)
+    with pytest.raises(OSError, match="No space left"):
+        w.append(0.001, (1, 2, 3), 0)
+    with pytest.raises(OSError):
+        w.close()
+    assert w.recorder.closed == 1

@@ -441,3 +441,24 @@ def test_torque_must_be_three_numbers(tau):
     with pytest.raises(SafetyStop, match=r"\(torque\).*not three numbers"):
         safe.step(tau)
     assert dev.link.commands[-1].zero
+
+
+def test_a_delayed_heartbeat_does_not_read_as_a_late_loop():
+    # the heartbeat read the time of the last cycle, then the clock: when the thread was held
+    # in between (the GIL while the loop spins, a loaded machine) the cycles that ran
+    # meanwhile looked missing and it stopped a healthy run
+    clock = FakeClock()
+    dev = device(realtime=True, clock=clock)
+    safe = SafePlant(dev, SafetyLimits(watchdog=0.005), clock=clock)
+    safe.reset()
+    safe.step(np.zeros(3))
+    safe._running = True
+
+    def clock_while_the_loop_ran():
+        clock.advance(0.02)  # the heartbeat was held for 20 ms ...
+        safe._last = clock.now()  # ... while the loop kept stepping
+        return clock.now()
+
+    safe._clock = clock_while_the_loop_ran
+    safe._heartbeat_check(0.005)
+    assert safe.latched is None

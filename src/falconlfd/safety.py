@@ -380,15 +380,21 @@ class SafePlant(PlantBase):
             self._heartbeat_check(wd)
 
     def _heartbeat_check(self, wd: float) -> None:
-        """One look of the heartbeat: latch and write zero when no cycle came for ``2 wd``."""
+        """One look of the heartbeat: latch and write zero when no cycle came for ``2 wd``.
+
+        The clock is read before the time of the last cycle: if this thread is delayed in
+        between (by the GIL while the loop spins, or by the OS), the cycle's time can only
+        be fresher, so a delay of the heartbeat itself never reads as a late loop."""
+        now = self._clock()
         last = self._last
-        if not self._running or self.latched is not None or last is None or self._clock() - last <= 2 * wd:
+        if not self._running or self.latched is not None or last is None or now - last <= 2 * wd:
             return
         with self._lock:  # decide again under the lock: a step may have come meanwhile
+            now = self._clock()
             last = self._last
             if not self._running or self.latched is not None or last is None:
                 return
-            late = self._clock() - last
+            late = now - last
             if late > 2 * wd:
                 self._latch(SafetyStop("watchdog", f"no cycle for {late * 1e3:.1f} ms "
                                        f"(heartbeat, limit {2 * wd * 1e3:.1f} ms)"))

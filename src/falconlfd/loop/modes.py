@@ -29,6 +29,7 @@ from ._run import (
     _Run,
     _wrap_safety,
 )
+from ._writer import _RecorderWriter
 from .runlog import PHASE_APPROACH, PHASE_RECORDING, PHASE_SETTLE, PHASE_TRAJECTORY, PHASE_WAITING, RunLog
 
 __all__ = ["run_replay", "minimum_jerk", "run_record", "Recording", "MAX_START_GAP", "APPROACH_SPEED",
@@ -315,7 +316,9 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     stops when ``stop_button`` is pressed again, ``stop`` is set or ``duration`` seconds of
     recording have passed. Each recorded cycle calls ``recorder.append(t, ticks, buttons)``
     with ``t`` counted from the first recorded sample, so the recorder's journal keeps every
-    sample even if the session is interrupted; ``recorder.close()`` is called on every exit
+    sample even if the session is interrupted; for a real-time plant the calls come from a
+    writer thread fed through a bounded, preallocated buffer, so no file is written on the
+    loop's thread (:mod:`falconlfd.loop._writer`). ``recorder.close()`` is called on every exit
     path.
 
     Parameters
@@ -344,7 +347,10 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     owns_wrapper = wrapped is not plant and wrapped is not safety
     plant = wrapped
     dt = float(plant.dt)
-    est = min(duration if duration else 60.0, limit) + (wait_timeout if wait_timeout else 10.0)
+    # real time: room for the whole recording up front (about 0.35 kB per cycle, so 200 MB for
+    # the 600 s cap), since growing the log copies it, a stall the loop must not take
+    longest = min(duration, limit) if duration else (limit if plant.realtime else 60.0)
+    est = longest + (wait_timeout if wait_timeout else 10.0)
     log = RunLog(int(est / dt) + 16, dt, plant.realtime, meta={
         "mode": "record", "plant": plant.name,
         "controller": getattr(ctrl, "name", "zero torque") if ctrl is not None else "zero torque"})
@@ -363,6 +369,9 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     samples = 0
     demo = None
     with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
+        if plant.realtime:  # the journal's writes and fsyncs on a thread of their own
+            recorder = _RecorderWriter(recorder)
+            log.meta["recorder_thread"] = True
         try:
             r = plant.reset()
             _check_homed(r, plant)
