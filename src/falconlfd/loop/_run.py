@@ -150,11 +150,14 @@ class _LinkCounter:
 def _fail_cycle(log: RunLog, k: int, now: int, prev: int, pacer: _Pacer, link: _LinkCounter,
                 reading: Reading | None, phase: int) -> None:
     """Keep row ``k`` of a cycle that raised (a safety stop, a device failure, an error):
-    its timing (the gap that tripped a watchdog shows in ``period``), its link counts and
-    the reading if one came back; the rest stays NaN. ``meta["failed_cycle"] = k``."""
+    its time (one period after the row before), its timing (the gap that tripped a
+    watchdog shows in ``period``), its link counts and the reading if one came back; the
+    rest stays NaN. ``meta["failed_cycle"] = k``."""
     if log.n > k or k >= log._capacity:  # the row is complete already (on_cycle raised)
         return
     log.phase[k] = phase
+    if k and not np.isfinite(log.t[k]):
+        log.t[k] = log.t[k - 1] + log.dt  # the time the row was due at
     if reading is not None:
         _log_reading(log, k, reading)
     link.row(log, k)
