@@ -554,3 +554,47 @@ def test_plain_python_fallback_gives_the_same_fit(tmp_path):
     np.testing.assert_allclose(runs["0"]["lam"], runs["1"]["lam"], rtol=1e-6)
     np.testing.assert_allclose(runs["0"]["x"], runs["1"]["x"], atol=1e-12)
     np.testing.assert_allclose(runs["0"]["qdd"], runs["1"]["qdd"], rtol=1e-6, atol=1e-9)
+
+
+# ------------------------------------------------------------------ smooth by default
+def _intended(reach, t):
+    tau = np.clip((t - reach.t_start) / reach.duration, 0.0, 1.0)
+    s1 = 30 * tau ** 2 * (1 - tau) ** 2 / reach.duration
+    return s1[:, None] * (reach.end - reach.start)
+
+
+@pytest.mark.parametrize("duration", [1.5, 7.0])
+def test_smooth_default_removes_the_tremor_the_faithful_fit_keeps(duration):
+    reach = MinimumJerkReach(PAPER_START, PAPER_END, duration, t_start=0.5, tremor_amplitude=5e-5, seed=4)
+    demo, _ = scripted_demonstration(reach, seed=5)
+    smooth = fit_trajectory(demo)
+    faithful = fit_trajectory(demo, smoothing="faithful")
+    assert smooth.meta["smoothing"]["criterion"] == "smooth"
+    ev = [_rms(tr.xd - _intended(reach, tr.t + tr.meta["t_offset"])) for tr in (smooth, faithful)]
+    assert ev[0] < ev[1] / 10  # measured: 16x (1.5 s) and 110x (7 s)
+    info = smooth.meta["smoothing"]["smooth"]
+    # the rule: 12 times the movement's own frequency (0.49 / D for minimum jerk), below the tremor
+    # (measured 0.083 Hz at 7 s: what is left of the tremor adds to the peak acceleration)
+    assert info["movement_hz"] == pytest.approx(0.49 / duration, rel=0.25)
+    assert info["cutoff_hz"] == pytest.approx(min(12 * info["movement_hz"], info["max_cutoff_hz"]))
+    assert info["max_cutoff_hz"] == pytest.approx(8.0 / 9.0 ** 0.25)
+    # never less smooth than the faithful fit
+    lam_s = [a["lambda"] for a in smooth.meta["smoothing"]["axes"]]
+    lam_f = [a["lambda"] for a in faithful.meta["smoothing"]["axes"]]
+    assert all(s >= f for s, f in zip(lam_s, lam_f, strict=True))
+
+
+def test_a_fast_reach_is_limited_by_the_tremor_band():
+    reach = MinimumJerkReach(PAPER_START, PAPER_END, 0.6, t_start=0.5, tremor_amplitude=2e-5, seed=4)
+    demo, _ = scripted_demonstration(reach, seed=5)
+    info = fit_trajectory(demo).meta["smoothing"]["smooth"]
+    assert info["limited_by"] == "tremor" and info["cutoff_hz"] == pytest.approx(info["max_cutoff_hz"])
+
+
+def test_smooth_spec_is_checked():
+    with pytest.raises(InputError, match="tremor_gain"):
+        SmoothingSpec(criterion="smooth", tremor_gain=1.5)
+    with pytest.raises(InputError, match="min_cutoff"):
+        SmoothingSpec(criterion="smooth", min_cutoff=10.0)
+    assert parse_smoothing("faithful").criterion == "auto"
+    assert parse_smoothing(" Smooth ").criterion == "smooth"
