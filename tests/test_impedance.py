@@ -33,10 +33,10 @@ def test_free_of_contact_it_is_the_adaptive_law(reach):
         logs.append((ctl, run_replay(sim, ctl, reach, settle=0.2, time_scale=ts)))
     (_, plain), (imp, log) = logs
     assert imp.events == []  # a toy is not an obstacle
-    # identical torques while the deviation stays under half the contact threshold ...
+    # identical torques while the deviation stays under a quarter of the contact threshold ...
     dev = np.linalg.norm(plain.e, axis=1)
-    first = int(np.argmax(dev > 0.5 * imp.contact_deviation)) if np.any(dev > 0.5 * imp.contact_deviation) \
-        else plain.n
+    first = int(np.argmax(dev > imp.calm_deviation)) if np.any(dev > imp.calm_deviation) else plain.n
+    assert first > 100
     np.testing.assert_array_equal(log.tau[:first], plain.tau[:first])
     # ... and free tracking no worse than 1.5 times the plain law's (the target)
     rms = [float(np.sqrt(np.mean(np.sum((lg.truth_x - lg.x_d) ** 2, 1)))) for lg in (plain, log)]

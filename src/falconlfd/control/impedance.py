@@ -27,9 +27,11 @@ it counts the readings' own times):
   reference ramps to a stop over ``pause_time``, so the spring stops winding up.
 * **giving way before contact is declared** (``soften``): while free,
   :math:`\alpha \ge \beta((\lVert e\rVert - e_{on}/2)/(e_{on}/2))` (cubic smoothstep,
-  0 below :math:`e_{on}/2` = 1 mm, which free tracking with a toy barely reaches), and the
-  adaptation gain is scaled by :math:`1 - \alpha`: the law is already compliant, and the
-  estimate already slowed, by the time contact is declared.
+  0 below :math:`e_{on}/2` = 1 mm, which free tracking with a toy barely reaches): the law
+  is already compliant by the time contact is declared. The adaptation rate is scaled by
+  :math:`1 - \max(\alpha, w)`, :math:`w = \beta((\lVert e\rVert - e_{on}/4)/(3e_{on}/4))`:
+  the estimate learns more slowly as the deviation grows (measured: it cuts the estimate's
+  rise before detection from 21 % to 16 % and costs 10 % of free tracking RMS).
 * **contact -> free** when :math:`\lVert e\rVert < e_{off}` for ``release_time`` (the
   obstacle went away and the spring brought the grip back to the paused reference): the
   hold is released (the replay resumes, ramping up), :math:`\alpha` ramps to 0, and the
@@ -227,6 +229,7 @@ class ImpedanceController(TrackingController):
         self._alpha_t0 = -math.inf
         self._dwell_t0 = math.nan  # when the current threshold crossing began
         self._gamma_calm = self.gamma_hat  # the estimate when the deviation was last small
+        self._wary = 0.0  # how much the adaptation is slowed by the deviation (0 none, 1 stopped)
         self.events: list[tuple[float, str]] = []
 
     def reset(self, reading: Reading) -> None:
@@ -241,6 +244,9 @@ class ImpedanceController(TrackingController):
     def _update_contact(self, t: float, dev: float) -> None:
         if self.contact == FREE and dev <= self.calm_deviation:
             self._gamma_calm = self.gamma_hat
+        e_w = self.calm_deviation
+        self._wary = _smooth((dev - e_w) / (self.contact_deviation - e_w)) \
+            if self.contact == FREE else 1.0
         if self.contact == FREE:
             if dev > self.contact_deviation:
                 if self._dwell_t0 != self._dwell_t0:
@@ -280,9 +286,10 @@ class ImpedanceController(TrackingController):
 
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
         adapt, k = self.adapt, self.k
-        self.adapt = adapt and not self.frozen and self.alpha < 1.0
-        if self.adapt and self.alpha > 0.0:
-            self.k = k / (1.0 - self.alpha)  # adapts less as it gives way
+        slow = max(self.alpha, self._wary)
+        self.adapt = adapt and not self.frozen and slow < 1.0
+        if self.adapt and slow > 0.0:
+            self.k = k / (1.0 - slow)  # adapts less as the deviation grows and as it gives way
         try:
             tau = super().step(reading, x_d, xd_d, xdd_d)  # the adaptive law (estimate frozen in contact)
         finally:
