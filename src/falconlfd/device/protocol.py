@@ -83,6 +83,8 @@ LOADER_REPLY = b"\x0a\x44\x2c\x0d"
 LOADER_START = b"A"
 #: Serial settings of the three stages.
 LOADER_BAUD = 9600
+#: Requested upload rate. On the FT232R pyftdi programs divisor value 0x0015, index 1
+#: (21.375), i.e. 140,351 Bd; libnifalcon's libusb code sends 0x15, index 0 (21): 142,857 Bd.
 UPLOAD_BAUD = 140000
 NORMAL_BAUD = 1456312
 LOADER_LATENCY_MS = 16
