@@ -125,16 +125,24 @@ def long_run(seconds: float):
 
 
 def _tracking_rms(log) -> float:
+    """RMS distance (m) of the true position from the reference over the trajectory rows done."""
     sl = log.rows(PHASE_TRAJECTORY)
     err = np.linalg.norm(log.truth_x[sl] - log.x_d[sl], axis=1)
-    return float(np.sqrt(np.mean(err ** 2)))
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan")
 
 
-def replay_paper(traj, *, seed: int, drop_rate: float = 0.0, limits: SafetyLimits | None = None):
-    """One real-time replay of the paper's trajectory (approach from the rest pose)."""
-    dev = emulated_falcon(seed=seed, homed=True, realtime=True, link_options={"drop_rate": drop_rate})
+def replay_paper(traj, *, seed: int, drop_rate: float = 0.0, limits: SafetyLimits | None = None,
+                 clock=None):
+    """One real-time replay of the paper's trajectory (approach from the rest pose). With a
+    :class:`~falconlfd.clock.FakeClock` the same replay runs on exact wire timing (reply
+    0.2 ms after its command), whatever the machine's load."""
+    options = {"drop_rate": drop_rate}
+    if clock is not None:
+        options["reply_latency"] = 0.0002
+    dev = emulated_falcon(seed=seed, homed=True, realtime=True, link_options=options, clock=clock)
     try:
-        return run_replay(dev, make_controller("adaptive"), traj, approach=1.0,
+        return run_replay(dev, make_controller("adaptive"), traj, approach=1.0, clock=clock,
                           safety=limits if limits is not None else SafetyLimits(heartbeat=True))
     finally:
         dev.close()
@@ -223,6 +231,25 @@ def run(seconds: float = SECONDS, baseline: float = BASELINE, replays: int = REP
                     "mm", f"no drops {e0 * 1e3:.3f} mm; {int(ls['retries'])} re-sent, {int(ls['lost'])} "
                     f"lost, period error max {ls['error_max'] * 1e3:.2f} ms{ended}", "within 10 %",
                     verdict(abs(e1 / e0 - 1.0), 0.10) if not ended else "MISSES"))
+    # the same on a fake clock, five seeds of the drops: the wire's timing exact, the
+    # machine's load out of it
+    from falconlfd.clock import FakeClock
+
+    clean, t0 = _attempt(traj, seed=100, clock=FakeClock())
+    e0 = _tracking_rms(clean)
+    ratios, resent, stopped = [], 0, []
+    for seed in range(100, 105):
+        lossy, t1 = _attempt(traj, seed=seed, drop_rate=DROP_RATE, clock=FakeClock())
+        ratios.append(_tracking_rms(lossy) / e0)
+        resent += int(lossy.period_stats()["retries"])
+        if t1 is not None:
+            stopped.append(f"seed {seed} {t1}")
+    mean = float(np.mean(ratios))
+    rows.append(Row("device", "  the same on a fake clock (reply 0.2 ms), 5 seeds of drops: lossy / clean",
+                    mean, "", f"clean {e0 * 1e3:.3f} mm; range {min(ratios):.3f}-{max(ratios):.3f}; "
+                    f"{resent} re-sent" + (f"; STOPPED {', '.join(stopped)}" if stopped or t0 else ""),
+                    "within 10 %",
+                    verdict(abs(mean - 1.0), 0.10) if not stopped and t0 is None else "MISSES"))
     load1 = os.getloadavg()
     rows.append(Row("device", "machine load average (1 min) before / after the device bench", load0[0], "",
                     f"after {load1[0]:.2f}; {os.cpu_count()} CPUs"))
