@@ -151,9 +151,9 @@ def test_cartesian_model_kernel_matches_numpy(points, compiled):
     for p in points[:100]:
         v = rng.normal(scale=0.1, size=3)
         assert kern(p, v, dyn.params_vector(P), 700.0, M, S, D, G)
-        ref = dyn.cartesian_model(p, v, P.with_mass(700.0))
+        ref = dyn._cartesian_model_numpy(p, v, P.with_mass(700.0))  # the numpy path, not the kernel
         for got, want in zip((M, S, D, G), ref, strict=True):
-            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-8)
+            assert np.linalg.norm(got - want) <= 1e-10 * max(1.0, np.linalg.norm(want))
     assert not kern(np.array([0.0, 0.0, 0.3]), v, dyn.params_vector(P), 700.0, M, S, D, G)
 
 

@@ -127,13 +127,16 @@ def test_loop_kernels_match_numpy(points, compiled):
     J = np.empty((3, 3))
     Jd = np.empty((3, 3))
     p_out = np.empty(3)
+    def rel(a, b):  # norm-wise: J and J_dot grow without bound near a singular pose
+        return np.linalg.norm(a - b) / np.linalg.norm(b)
+
     for p in points[:200]:
         v = rng.normal(scale=0.2, size=3)
         assert ik_jac(*p, q, J)
-        np.testing.assert_allclose(q, kin.inverse_kinematics(p), atol=1e-13)
-        np.testing.assert_allclose(J, kin.jacobian(p), rtol=1e-12, atol=1e-11)
+        assert np.linalg.norm(q - kin._inverse_kinematics_numpy(p)) <= 1e-13
+        assert rel(J, kin._jacobian_numpy(p)) <= 1e-12
         assert ik_jac_jdot(*p, *v, q, J, Jd)
-        np.testing.assert_allclose(Jd, kin.jacobian_derivative(p, v), rtol=1e-11, atol=1e-10)
+        assert rel(Jd, kin._jacobian_derivative_numpy(p, v)) <= 1e-11
         it, res, ok = fk(*q, *(p + 1e-4), 1e-9, 30, 12, p_out, J)
         assert ok
         np.testing.assert_allclose(p_out, p, atol=1e-9)
@@ -141,10 +144,12 @@ def test_loop_kernels_match_numpy(points, compiled):
 
 
 def test_batch_kernel_path_matches_numpy(points):
-    big = np.tile(points, (2, 1))  # above the size where the compiled batch kernel is used
+    big = np.tile(points, (2, 1))
     q, J = kin.inverse_kinematics_and_jacobian(big)
-    np.testing.assert_allclose(q, kin.inverse_kinematics(big), atol=1e-13)
-    np.testing.assert_allclose(J, kin.jacobian(big), rtol=1e-12, atol=1e-11)
+    assert np.linalg.norm(q - kin._inverse_kinematics_numpy(big)) <= 1e-13 * np.sqrt(big.shape[0])
+    Jn = kin._jacobian_numpy(big)
+    rel = np.linalg.norm(J - Jn, axis=(1, 2)) / np.linalg.norm(Jn, axis=(1, 2))  # per point, norm-wise
+    assert rel.max() <= 1e-12
 
 
 def test_unreachable_raises_naming_the_point():
