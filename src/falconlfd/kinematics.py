@@ -554,6 +554,9 @@ def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: flo
 
     Raises
     ------
+    InputError
+        If ``q`` or ``guess`` is not a finite vector of shape (3,), or a solver constant is
+        out of range.
     ConvergenceError
         If no point within ``tol`` was found; carries the residual and iteration count.
     """

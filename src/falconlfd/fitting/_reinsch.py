@@ -237,7 +237,8 @@ def solve_columns_lapack(r0, r1, p0, p1, p2, al, be, ga, QtY, mu, want_trace, G,
 
     The factorisation and the solves run in LAPACK (``pbtrf``/``pbtrs`` through scipy);
     only the trace recursion is a Python loop. Used when numba is not available, where
-    the plain-Python :func:`solve_columns` would be some 300 times slower than compiled.
+    the plain-Python :func:`solve_columns` would be far slower than compiled (unmeasured here;
+    the measured speed-up figures are the README's "Benchmarks").
     """
     from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 
