@@ -155,8 +155,13 @@ def demos():
             for k in range(5)]
 
 
-def test_promp_mean_and_spread(demos):
-    td = TaskDistribution.from_trajectories(demos)
+@pytest.fixture(scope="module")
+def learned(demos):
+    return TaskDistribution.from_trajectories(demos)
+
+
+def test_promp_mean_and_spread(demos, learned):
+    td = learned
     starts = np.array([d.x[0] for d in demos])
     np.testing.assert_allclose(td.mean([0.0])[0], starts.mean(axis=0), atol=1e-3)
     sd = td.std([0.0])[0]
@@ -164,8 +169,8 @@ def test_promp_mean_and_spread(demos):
     assert td.duration == pytest.approx(1.7)
 
 
-def test_promp_conditioning_passes_through_the_new_point(demos):
-    td = TaskDistribution.from_trajectories(demos)
+def test_promp_conditioning_passes_through_the_new_point(learned):
+    td = learned
     goal = B + [0.01, 0.0, 0.0]
     c = td.condition(1.0, goal, std=1e-5)
     np.testing.assert_allclose(c.mean([1.0])[0], goal, atol=5e-5)
@@ -177,9 +182,9 @@ def test_promp_conditioning_passes_through_the_new_point(demos):
     assert np.max(np.abs(tr.xd[[0, -1]])) < 1e-12
 
 
-def test_promp_needs_two_demos(demos):
+def test_promp_needs_two_demos(demos, learned):
     with pytest.raises(InputError, match="at least 2"):
         TaskDistribution.from_trajectories(demos[:1])
-    td = TaskDistribution.from_trajectories(demos)
+    td = learned
     with pytest.raises(InputError, match="phase"):
         td.condition(1.5, B)

@@ -56,8 +56,12 @@ class TaskDistribution:
 
     @classmethod
     def from_trajectories(cls, trajectories: Sequence[Trajectory], *, n_weights: int = 20,
-                          n_phase: int = N_PHASE) -> TaskDistribution:
-        """Learn the distribution from two or more trajectories of the same task."""
+                          n_phase: int = N_PHASE, n_iter: int = 100) -> TaskDistribution:
+        """Learn the distribution from two or more trajectories of the same task.
+
+        ``n_iter`` bounds the package's EM iterations (it stops earlier when the means change
+        by less than 1e-5; on the tests' demonstrations 30 and 1000 give the same result).
+        """
         trajs = list(trajectories)
         if len(trajs) < 2:
             raise InputError(f"a ProMP needs at least 2 demonstrations of the task, got {len(trajs)}")
@@ -74,7 +78,7 @@ class TaskDistribution:
             Ys[i] = np.column_stack([np.interp(tz, tr.t, tr.x[:, c]) for c in range(3)])
         Ts = np.tile(z, (len(trajs), 1))
         promp = _promp_class()(n_dims=3, n_weights_per_dim=n_weights)
-        promp.imitate(Ts, Ys)
+        promp.imitate(Ts, Ys, n_iter=int(n_iter))
         return cls(promp, float(np.mean([tr.duration for tr in trajs])), len(trajs))
 
     # ---------------------------------------------------------------- queries
