@@ -43,6 +43,19 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 
 from . import _fit, _identify, _play, _tasks  # noqa: E402,F401  (fit, show, export, recover; identify; play; tasks)
 
+_COMMAND: dict = {}
+
+
+def _command():
+    """The click command of :data:`app`, built once per set of registered commands (typer
+    rebuilds every command's parameters from its signature on each call: about 0.3 s with
+    all the commands, paid on every ``main`` call of a test or a script)."""
+    key = (len(app.registered_commands), len(app.registered_groups))
+    if _COMMAND.get("key") != key:
+        _COMMAND["key"] = key
+        _COMMAND["cmd"] = typer.main.get_command(app)
+    return _COMMAND["cmd"]
+
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user mistakes into exit code 2 without a traceback."""
@@ -50,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         with handle_signals():  # SIGTERM, SIGHUP: the same clean exit as Ctrl-C
-            app(args=argv, prog_name="falconlfd")  # standalone: usage errors exit 2 by themselves
+            _command()(args=argv, prog_name="falconlfd")  # standalone: usage errors exit 2 by themselves
     except SystemExit as exc:
         code = exc.code
         code = code if isinstance(code, int) else (0 if code is None else 2)

@@ -180,7 +180,7 @@ def bounded(lo: float | None = None, hi: float | None = None, unit: str = "", *,
         vals = value if isinstance(value, list | tuple) else [value]
         for v in vals:
             if not math.isfinite(v):
-                raise typer.BadParameter(f"{v} is not a finite number{(' of' + u) if u else ''}")
+                raise typer.BadParameter(f"{v} is not a finite number" + (f" (the unit is{u})" if u else ""))
             if lo is not None and (v < lo or (lo_open and v == lo)):
                 rel = "greater than" if lo_open else "at least"
                 raise typer.BadParameter(f"{v:g}{u} is too small: it must be {rel} {lo:g}{u}")

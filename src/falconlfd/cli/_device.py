@@ -16,6 +16,7 @@ writing to the terminal fails; output paths are checked before the device moves.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import pathlib
 import sys
@@ -276,7 +277,22 @@ def _parse_payload(text: str, run_end: float):
     from ..sim import PayloadSchedule
     from ..units import GRAMS_PER_MASS_UNIT
 
-    sched = PayloadSchedule.parse(text)
+    try:
+        sched = PayloadSchedule.parse(text)
+    except InputError as exc:
+        level, bad = 0.0, None
+        for part in text.split(","):  # say it in grams, as typed
+            g, _, at = part.strip().partition("g@")
+            with contextlib.suppress(ValueError):
+                level += float(g)
+                if level < 0 and bad is None:
+                    bad = (level, at)
+        if bad is not None:
+            raise InputError(f"--payload {text!r}: the payload would become negative ({bad[0]:+g} g at "
+                             f"{bad[1]} s): remove only what was added") from None
+        msg = str(exc)
+        raise InputError(msg.replace("payload schedule", "--payload", 1) if msg.startswith("payload schedule")
+                         else f"--payload {text!r}: {msg}") from None
     for t, dm in sched.events:
         grams = dm * GRAMS_PER_MASS_UNIT
         _check_time("--payload", f"{grams:+g}g@{t:g}", t, run_end, "the trajectory's start")

@@ -56,10 +56,14 @@ def fit(
 ) -> None:
     """Fit a smoothing-spline trajectory to a demonstration and store it (with its source)."""
     from ..demonstration import MOVING_SPEED
+    from ..errors import InputError
     from ..fitting import fit_trajectory, parse_smoothing
     from ..storage import export_csv, load_demonstration, save_trajectory
 
-    spec = parse_smoothing(smoothing)  # fail on a bad string before reading anything
+    try:
+        spec = parse_smoothing(smoothing)  # fail on a bad string before reading anything
+    except InputError as exc:
+        raise InputError(f"--smoothing {smoothing!r}: {exc}") from None
     out = output if output is not None else demo.with_name(demo.stem + ".traj.h5")
     check_outputs([("-o", out), ("--csv", csv)],
                   [("DEMO", demo)], force=force)
@@ -242,9 +246,9 @@ def _show_run_log(con, file: pathlib.Path, plot: pathlib.Path | None) -> None:
     con.print(t)
     if plot is not None:
         from ..figures import run_log_figure
+        from ..loop.summary import meta_number
 
-        limit = log.meta.get("torque_limit")
-        run_log_figure(log, plot, title=str(file), torque_limit=float(limit) if limit is not None else None)
+        run_log_figure(log, plot, title=str(file), torque_limit=meta_number(log.meta.get("torque_limit")))
         typer.echo(f"plot: {plot}")
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from .runlog import PHASE_APPROACH, PHASE_TRAJECTORY, RunLog, bound_message, time_at_bounds
 
-__all__ = ["run_log_summary", "tracking_error", "payload_bounds", "link_line"]
+__all__ = ["run_log_summary", "tracking_error", "payload_bounds", "link_line", "meta_number"]
 
 
 def tracking_error(log: RunLog) -> tuple[float, float, str] | None:
@@ -40,6 +40,15 @@ def payload_bounds(log: RunLog) -> dict | None:
     return time_at_bounds(g, log.dt, t=np.asarray(log.t)[: log.n])
 
 
+def meta_number(value) -> float | None:
+    """A finite number from the log's metadata, or None (missing or damaged)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
 def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     """(item, value) rows describing a run log."""
     m = log.meta
@@ -52,10 +61,11 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     rows.append(("ended", reason + (f" ({m['error']})" if m.get("error") else "")))
     if m.get("mode") == "replay":
         n_app = int(log.rows(PHASE_APPROACH).sum())
-        gap = m.get("start_gap")
-        app = f"{n_app * log.dt:.3f} s" + (f" from {float(gap) * 1e3:.1f} mm away" if gap is not None else "")
-        if m.get("approach_lengthened_from") is not None:
-            app += f" (lengthened from {float(m['approach_lengthened_from']):g} s for the speed limit)"
+        gap = meta_number(m.get("start_gap"))
+        app = f"{n_app * log.dt:.3f} s" + (f" from {gap * 1e3:.1f} mm away" if gap is not None else "")
+        asked = meta_number(m.get("approach_lengthened_from"))
+        if asked is not None:
+            app += f" (lengthened from {asked:g} s for the speed limit)"
         rows.append(("approach", app))
     if m.get("mode") == "record" and m.get("samples") is not None:
         rows.append(("samples recorded", str(m["samples"])))
@@ -77,21 +87,22 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     if reason.startswith("safety:"):
         trig = reason[len("safety:"):].strip()
         events.append(f"stop by {trig} at t = {log.t[n - 1]:.3f} s" if n else reason)
-    lim = m.get("torque_limit")
-    if n:
-        tau = np.abs(np.asarray(log.tau)[:n])
-        peak = float(np.nanmax(tau)) if np.any(np.isfinite(tau)) else float("nan")
+    lim = meta_number(m.get("torque_limit"))
+    tau = np.abs(np.asarray(log.tau)[:n])
+    if n and np.any(np.isfinite(tau)):
+        peak = float(np.nanmax(tau))
         if lim is not None:
-            clamped = int(np.count_nonzero(np.nanmax(tau, axis=1) > float(lim)))
-            events.append(f"torque clamped at {float(lim):g} counts in {clamped} cycles (peak {peak:.0f})")
+            row_max = np.where(np.isfinite(tau), tau, 0.0).max(axis=1)
+            clamped = int(np.count_nonzero(row_max > lim))
+            events.append(f"torque clamped at {lim:g} counts in {clamped} cycles (peak {peak:.0f})")
         else:
             events.append(f"peak torque {peak:.0f} counts")
         v = np.asarray(log.truth_v if log.has_truth else log.v)[:n]
         speed = np.linalg.norm(v, axis=1)
         if np.any(np.isfinite(speed)):
             vmax = float(np.nanmax(speed))
-            slim = m.get("speed_limit")
-            events.append(f"peak speed {vmax * 1e3:.0f} mm/s" + (f" (limit {float(slim) * 1e3:.0f} mm/s)"
+            slim = meta_number(m.get("speed_limit"))
+            events.append(f"peak speed {vmax * 1e3:.0f} mm/s" + (f" (limit {slim * 1e3:.0f} mm/s)"
                                                                if slim is not None else ""))
     rows.append(("safety", "; ".join(events) if events else "no event"))
     st = log.period_stats()

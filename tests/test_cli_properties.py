@@ -1,0 +1,249 @@
+"""Property-based tests (hypothesis): the CLI driven with generated arguments and generated
+broken files. Whatever comes, every command exits 0, 2 or 3 with no traceback, leaves no
+file behind when it fails, and never changes its inputs.
+
+Examples are few and files small, so each test takes a few seconds."""
+
+from __future__ import annotations
+
+import hashlib
+import pathlib
+import shutil
+import tempfile
+
+import h5py
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from falconlfd.cli import main
+from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration
+from falconlfd.fitting import fit_trajectory
+from falconlfd.storage import DemonstrationRecorder, save_demonstration, save_trajectory
+
+SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+#: Numbers a user may type: sane ones, zero, negatives, huge, tiny, NaN, infinities.
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                    st.sampled_from([0.0, -1.0, 1e-300, 1e300, 0.05, 1.0, 2.0, 500.0, 1000.0]))
+
+
+def _text(x: float) -> str:
+    return repr(float(x))
+
+
+@pytest.fixture(scope="module")
+def originals(tmp_path_factory):
+    d = tmp_path_factory.mktemp("prop")
+    reach = MinimumJerkReach((0.005, -0.03, 0.11), (0.0, 0.02, 0.13), 0.4, t_start=0.2, seed=5)
+    demo, _ = scripted_demonstration(reach, idle_before=0.2, idle_after=0.2, seed=6)
+    save_demonstration(demo, d / "demo.h5")
+    save_trajectory(fit_trajectory(demo, rest_to_rest=True), d / "traj.h5", source=demo)
+    assert main(["replay", str(d / "traj.h5"), "-o", str(d / "run.h5"), "--settle", "0"]) == 0
+    rec = DemonstrationRecorder(d / "rec.h5")
+    for i in range(50):
+        rec.append(float(demo.t[i]), demo.ticks[i], 0)
+    rec.flush()
+    rec._fh.close()  # a crashed recording: the journal stays, unlocked
+    return d
+
+
+def _digests(d: pathlib.Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in d.iterdir() if p.is_file()}
+
+
+def flat_err(err: str) -> str:
+    return " ".join(err.replace("│", " ").replace("╭", " ").replace("╰", " ").replace("─", "").split())
+
+
+def _check(capsys, argv, work: pathlib.Path, outputs: list[str], codes=(0, 2, 3)) -> int:
+    """Run the CLI in ``work``; the guarantees every run keeps."""
+    before = _digests(work)
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert code in codes, (argv, code, err)
+    event(f"{argv[0]} exit {code}" + (f": {flat_err(err)[-90:]}" if code == 2 else ""))
+    assert "Traceback" not in out + err, err
+    after = _digests(work)
+    for name, h in before.items():  # the inputs are unchanged
+        assert after.get(name) == h, (argv, name)
+    if code != 0:  # nothing left behind on failure (a failed run of a device keeps its log: code 3)
+        new = set(after) - set(before)
+        if code == 2:
+            assert not new, (argv, new, err)
+    assert not [p for p in work.iterdir() if p.name.endswith(".tmp")]
+    del outputs
+    return code
+
+
+@pytest.fixture
+def work(originals):
+    d = pathlib.Path(tempfile.mkdtemp(prefix="falconlfd-prop-"))
+    yield d, originals
+    shutil.rmtree(d, ignore_errors=True)
+
+
+def options(sane: dict):
+    """All options in their sane ranges, or one of them replaced by anything a user can type."""
+    return st.tuples(st.fixed_dictionaries({k: st.floats(lo, hi) for k, (lo, hi) in sane.items()}),
+                     st.one_of(st.none(), st.tuples(st.sampled_from(sorted(sane)), numbers)))
+
+
+def _args(drawn) -> list[str]:
+    values, wild = drawn
+    if wild is not None:
+        values = dict(values, **{wild[0]: wild[1]})
+    return [a for k, v in sorted(values.items()) for a in (k, _text(v))]
+
+
+@SETTINGS
+@given(opts=options({"--rate": (10, 2000), "--max-gap": (0.002, 0.5), "--margin": (0, 1),
+                     "--idle-threshold": (1e-4, 0.01)}),
+       smoothing=st.sampled_from(["auto", "auto", "gcv", "p=0.5", "p=2", "lambda=-1", "noise=0", "noise=1e-5",
+                                  "x", ""]))
+def test_fit_with_generated_options(capsys, work, opts, smoothing):
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink()
+    shutil.copy(orig / "demo.h5", d / "demo.h5")
+    _check(capsys, ["fit", d / "demo.h5", "-o", d / "t.h5", "--csv", d / "t.csv", *_args(opts),
+                    "--smoothing", smoothing], d, ["t.h5", "t.csv"], codes=(0, 2))
+
+
+@SETTINGS
+@given(opts=options({"--approach": (0, 2), "--settle": (0, 0.5), "--speed-limit": (0.05, 1.0)}),
+       payload=st.sampled_from(["none", "+10g@0.1", "+10g@0.1,-10g@0.3", "+10g@50", "-10g@0.1", "+g@1",
+                                "+1e3g@0.1", "+10g@0.1,,", "10@1"]),
+       controller=st.sampled_from(["adaptive", "pd", "computed_torque"]))
+def test_replay_with_generated_options(capsys, work, opts, payload, controller):
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink()
+    shutil.copy(orig / "traj.h5", d / "traj.h5")
+    _check(capsys, ["replay", d / "traj.h5", "-o", d / "r.h5", *_args(opts), "--payload", payload,
+                    "--controller", controller], d, ["r.h5"])
+
+
+# ---- generated broken files -----------------------------------------------------------------
+TRAJ_FIELDS = ["t", "x", "xd", "xdd", "q", "qd", "qdd"]
+damage = st.tuples(
+    st.sampled_from(["trajectory", "demonstration"]),
+    st.sampled_from(TRAJ_FIELDS + ["ticks", "buttons", "@rate", "@meta", "@n_samples", "/format",
+                                   "/schema_version", "/kind"]),
+    st.sampled_from(["scale", "poke", "truncate", "delete", "text", "reshape"]),
+    numbers,
+    st.integers(min_value=0, max_value=10_000),
+)
+
+
+def _break(path: pathlib.Path, dmg) -> None:
+    group, field, op, value, row = dmg
+    with h5py.File(path, "r+") as f:
+        if field.startswith("/"):
+            key = field[1:]
+            if op == "delete":
+                del f.attrs[key]
+            else:
+                f.attrs[key] = value if op != "text" else "garbage"
+            return
+        if group not in f:
+            return
+        g = f[group]
+        if field.startswith("@"):
+            key = field[1:]
+            if op == "delete" and key in g.attrs:
+                del g.attrs[key]
+            else:
+                g.attrs[key] = "{not json" if op == "text" else value
+            return
+        if field not in g:
+            return
+        data = g[field][()]
+        del g[field]
+        if op == "delete":
+            return
+        if op == "text":
+            g[field] = np.array([b"x"] * len(data))
+        elif op == "truncate":
+            g[field] = data[: row % max(len(data), 1)]
+        elif op == "reshape":
+            g[field] = data.reshape(len(data), -1)[:, :1] if data.ndim > 1 else data[:, None]
+        elif op == "scale":
+            with np.errstate(all="ignore"):
+                g[field] = (data * value).astype(data.dtype) if data.dtype.kind == "f" else data
+        else:
+            arr = data.astype(float) if data.dtype.kind != "f" else data.copy()
+            arr.reshape(-1)[row % arr.size] = value
+            g[field] = arr
+
+
+@SETTINGS
+@given(dmg=damage)
+def test_broken_trajectory_files(capsys, work, dmg):
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink()
+    shutil.copy(orig / "traj.h5", d / "bad.h5")
+    _break(d / "bad.h5", dmg)
+    _check(capsys, ["show", d / "bad.h5"], d, [], codes=(0, 2))
+    _check(capsys, ["export", d / "bad.h5", "-o", d / "x.csv"], d, ["x.csv"], codes=(0, 2))
+    _check(capsys, ["fit", d / "bad.h5", "-o", d / "f.h5"], d, ["f.h5"], codes=(0, 2))
+    _check(capsys, ["replay", d / "bad.h5", "-o", d / "r.h5", "--settle", "0", "--approach", "0.5"], d,
+           ["r.h5"])
+
+
+run_damage = st.tuples(st.sampled_from(["t", "x", "gamma_hat", "tau", "phase", "@dt", "@start_index",
+                                        "@realtime", "@format", "@meta.torque_limit", "@meta.start_gap",
+                                        "@meta.stop_reason", "@meta.mode"]),
+                       st.sampled_from(["poke", "delete", "truncate", "text"]), numbers,
+                       st.integers(min_value=0, max_value=5000))
+
+
+@SETTINGS
+@given(dmg=run_damage)
+def test_broken_run_logs(capsys, work, dmg):
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink()
+    shutil.copy(orig / "run.h5", d / "bad.run.h5")
+    field, op, value, row = dmg
+    with h5py.File(d / "bad.run.h5", "r+") as f:
+        if field.startswith("@"):
+            key = field[1:]
+            if op == "delete":
+                if key in f.attrs:
+                    del f.attrs[key]
+            else:
+                f.attrs[key] = "garbage" if op == "text" else value
+        else:
+            data = f[field][()]
+            del f[field]
+            if op == "poke":
+                arr = data.astype(float)
+                arr.reshape(-1)[row % arr.size] = value
+                f[field] = arr
+            elif op == "truncate":
+                f[field] = data[: row % len(data)]
+            elif op == "text":
+                f[field] = np.array([b"x"] * 3)
+    _check(capsys, ["show", d / "bad.run.h5"], d, [], codes=(0, 2))
+    _check(capsys, ["export", d / "bad.run.h5", "-o", d / "x.csv"], d, ["x.csv"], codes=(0, 2))
+
+
+@SETTINGS
+@given(cut=st.integers(min_value=0, max_value=4000), junk=st.binary(max_size=64),
+       where=st.integers(min_value=0, max_value=4000))
+def test_broken_journals(capsys, work, cut, junk, where):
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink()
+    raw = (orig / "rec.h5.journal").read_bytes()
+    raw = raw[:cut] if cut < len(raw) else raw
+    w = min(where, len(raw))
+    (d / "rec.h5.journal").write_bytes(raw[:w] + junk + raw[w + len(junk):])
+    code = _check(capsys, ["recover", d / "rec.h5.journal", "--keep-journal"], d, ["rec.h5"], codes=(0, 2))
+    if code == 0:
+        assert main(["show", str(d / "rec.h5")]) == 0
+        capsys.readouterr()
