@@ -317,9 +317,9 @@ def test_record_shorter_than_the_reach_and_ending_in_motion(tmp_path, capsys):
 
 
 def test_estimate_pinned_at_a_bound_is_reported(files, tmp_path, capsys):
-    # an 80 g toy outweighs what m_bar allows: gamma_hat sits at 1
+    # an 80 g toy outweighs the estimate's range (20 g): gamma_hat sits at 1
     code, out, err = run(capsys, "replay", files / "traj.h5", "-o", tmp_path / "r.h5",
-                         "--payload", "+80g@0.1", "--status")
+                         "--payload", "+80g@0.1", "--max-toy-grams", "20", "--status")
     assert code == 0, err
     assert "note: gamma_hat was pinned at its upper bound 1" in out and "ends there" in out
     assert "AT BOUND" in err  # the status line
@@ -382,7 +382,7 @@ def test_fault_list_and_payload_list_on_the_trajectory_clock(files, tmp_path, ca
                        "--fault", "drop@0.2,stall@0.4", "--payload", "+10g@0.1,-10g@0.3")
     assert code == 3 and "stall" in err.lower()
     log = RunLog.load(tmp_path / "r.h5")
-    t_stop = log.t[log.n - 1] - log.t[log.start_index]
+    t_stop = np.nanmax(log.t) - log.t[log.start_index]  # the failed cycle's row has no time
     assert 0.39 < t_stop < 0.45  # the stall at 0.4 s of trajectory time, after the approach
     assert log.meta["faults"] == "drop@0.2,stall@0.4"
 

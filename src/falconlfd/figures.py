@@ -227,8 +227,8 @@ def run_log_figure(log, path: pathlib.Path, *, title: str = "", torque_limit: fl
     events = []
     if n and log.start_index and log.start_index < n:
         events.append((float(t[log.start_index]), "trajectory"))
-    if n and reason and reason not in ("completed", "button", "duration"):
-        events.append((float(t[-1]), reason))
+    if n and reason and reason not in ("completed", "button", "duration") and np.isfinite(t).any():
+        events.append((float(t[np.isfinite(t)][-1]), reason))
     for ax in axes:
         _mark(ax, events)
         ax.grid(alpha=0.3)

@@ -86,7 +86,8 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     events = []
     if reason.startswith("safety:"):
         trig = reason[len("safety:"):].strip()
-        events.append(f"stop by {trig} at t = {log.t[n - 1]:.3f} s" if n else reason)
+        t_fin = np.asarray(log.t)[:n][np.isfinite(np.asarray(log.t)[:n])]
+        events.append(f"stop by {trig} at t = {t_fin[-1]:.3f} s" if t_fin.size else reason)
     lim = meta_number(m.get("torque_limit"))
     tau = np.abs(np.asarray(log.tau)[:n])
     if n and np.any(np.isfinite(tau)):
