@@ -13,6 +13,7 @@ the grip there).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,23 +37,34 @@ RealtimeSim = RealTimePlant
 
 class ScriptedHand:
     """``hand(t) -> (3,)`` for a simulated grip: rests at the reach's start until
-    :meth:`begin` is called, then makes the reach ``lead`` seconds later (simulated time)."""
+    :meth:`begin` is called, then makes the reach ``lead`` seconds later.
 
-    def __init__(self, start, end, duration: float, *, lead: float = HAND_LEAD, seed: int | None = 0) -> None:
+    ``clock`` None: the hand moves in the plant's time ``t`` (the simulator, whose readings
+    carry that time). A clock (``time.perf_counter``): it moves in wall-clock time, as a
+    person's hand does, which matches the emulated Falcon, whose readings are stamped with
+    the wall clock; a loop that falls behind then sees the hand where it really is.
+    """
+
+    def __init__(self, start, end, duration: float, *, lead: float = HAND_LEAD, seed: int | None = 0,
+                 clock: Callable[[], float] | None = None) -> None:
         from ..demonstrator import MinimumJerkReach
 
         self.reach = MinimumJerkReach(start, end, duration, 0.0, seed=seed)
         self.lead = float(lead)
+        self.clock = clock
         self.t0 = math.inf
         self.start = np.asarray(start, dtype=float)
 
     def begin(self, t: float) -> None:
-        """The recording started at simulated time ``t``."""
+        """The recording started at plant time ``t`` (ignored with a wall clock)."""
         if not math.isfinite(self.t0):
-            self.t0 = float(t) + self.lead
+            self.t0 = (self.clock() if self.clock is not None else float(t)) + self.lead
 
     def _local(self, t: float) -> float:
-        return max(t - self.t0, -1.0) if math.isfinite(self.t0) else -1.0
+        if not math.isfinite(self.t0):
+            return -1.0
+        now = self.clock() if self.clock is not None else t
+        return max(now - self.t0, -1.0)
 
     def __call__(self, t: float) -> np.ndarray:
         return self.reach.position(self._local(t))
@@ -162,7 +174,8 @@ def open_device(opts: DeviceOptions, *, purpose: str, notify: Callable[[str], No
         return OpenedDevice(RealtimeSim(plant), plant, None)
     hand = None
     if purpose == "record":
-        hand = ScriptedHand(opts.reach[0], opts.reach[1], opts.reach_duration, seed=opts.seed)
+        hand = ScriptedHand(opts.reach[0], opts.reach[1], opts.reach_duration, seed=opts.seed,
+                            clock=time.perf_counter if opts.kind == "emulated" else None)
     payload = _payload(opts.payload_grams) if purpose == "replay" else None
     sim = FalconSimulator(payload=payload, seed=opts.seed,
                           start=hand.start if hand is not None else start)

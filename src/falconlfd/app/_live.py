@@ -60,9 +60,15 @@ class LogReader:
         The log the loop is filling.
     nominal_mass : float
         Unloaded effector mass (mass units) for the toy's weight.
+    time_column : str
+        The column shown as time: ``"t"`` (the trajectory's own time; a recording's time)
+        or ``"wall"`` (seconds since the loop started: a play session's time).
     """
 
-    def __init__(self, log, nominal_mass: float) -> None:
+    def __init__(self, log, nominal_mass: float, *, time_column: str = "t") -> None:
+        if time_column not in ("t", "wall"):
+            raise ValueError(f"time_column must be 't' or 'wall', got {time_column!r}")
+        self.time_column = time_column
         self.log = log
         self.nominal_mass = float(nominal_mass)
         self.cursor = 0
@@ -75,7 +81,7 @@ class LogReader:
         if idx[-1] != b - 1:
             idx = np.append(idx, b - 1)  # the newest row always
         x = log.truth_x if log.has_truth else log.x
-        out = {"t": np.round(log.t[idx], 4).tolist(), "x": _mm(x[idx]),
+        out = {"t": np.round(getattr(log, self.time_column)[idx], 4).tolist(), "x": _mm(x[idx]),
                "phase": log.phase[idx].astype(int).tolist()}
         xd = log.x_d[idx]
         if np.isfinite(xd).any():
@@ -95,7 +101,7 @@ class LogReader:
         log = self.log
         idx = np.append(np.arange(0, n - 1, step), n - 1)
         x = log.truth_x if log.has_truth else log.x
-        out = {"t": np.round(log.t[idx], 4).tolist(), "x": _mm(x[idx]),
+        out = {"t": np.round(getattr(log, self.time_column)[idx], 4).tolist(), "x": _mm(x[idx]),
                "phase": log.phase[idx].astype(int).tolist()}
         if np.isfinite(log.x_d[idx]).any():
             out["x_d"] = _mm(log.x_d[idx])

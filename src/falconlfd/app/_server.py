@@ -78,6 +78,24 @@ class ModeBody(BaseModel):
 class ControlBody(BaseModel):
     client: str = Field(..., min_length=1, max_length=100)
 
+class PlayBody(BaseModel):
+    tasks: list[str] = Field(..., description="names of the library's tasks for this session, in order")
+    input: str = Field("page", description="'page' (on-screen switch and API), 'evdev', 'joystick', 'lsl', "
+                       "'script'")
+    input_arg: str | None = Field(None, description="device path or name, joystick number, LSL stream name "
+                                  "or script file")
+    mode: str = Field("momentary", description="momentary, latched, timed, scan or step-scan")
+    filters: dict[str, float] = Field(default_factory=dict, description="acceptance, release (lock-out), "
+                                      "debounce, refractory (BCI) in seconds")
+    stop_switches: list[int] = Field(default_factory=list, description="switches that act as the stop")
+
+class SwitchBody(BaseModel):
+    switch: int = Field(1, ge=1, le=16)
+    event: str = Field(..., description="'press' or 'release'")
+
+class TaskBody(BaseModel):
+    name: str
+
 
 class Hub:
     """Sends frames, state changes and events to every connected page."""
@@ -268,8 +286,38 @@ def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...
     def task_path(name: str):
         return station.task_path(name)
 
-    if hasattr(station, "install_play_routes"):
-        station.install_play_routes(api, Client)
+    # ---- play ---------------------------------------------------------------------------------
+    @api.get("/api/play/options", summary="Inputs and access modes a session can use")
+    def play_options():
+        from ._play import play_options as options
+
+        return options()
+
+    @api.post("/api/play/start", summary="Start a play session (play mode)")
+    def play_start(body: PlayBody, client: str | None = Client):
+        station.play(client, tasks=body.tasks, input_kind=body.input, input_arg=body.input_arg,
+                     mode=body.mode, filters=body.filters, stop_switches=tuple(body.stop_switches))
+        return station.state()
+
+    @api.post("/api/play/switch", summary="A switch pressed or released (the on-screen switch, or a program)")
+    def play_switch(body: SwitchBody):
+        station.play_switch(body.switch, body.event)
+        return {"ok": True}
+
+    @api.post("/api/play/task", summary="The helper starts a task of the session (only from rest)")
+    def play_task(body: TaskBody, client: str | None = Client):
+        station.play_task(client, body.name)
+        return {"ok": True}
+
+    @api.post("/api/play/end", summary="End the session (a running task stops first)")
+    def play_end(client: str | None = Client):
+        station.play_end(client)
+        return {"ok": True}
+
+    @api.get("/api/play/log", summary="Download the last session's log (HDF5)")
+    def play_log():
+        p = station.play_log()
+        return FileResponse(p, filename=f"session-{p.parent.name}.h5", media_type="application/x-hdf5")
 
     # ---- live ---------------------------------------------------------------------------------
     @api.websocket("/api/live")

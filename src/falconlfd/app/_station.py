@@ -238,6 +238,7 @@ class ReplayActivity(Activity):
         self.rate = float(rate)
         self.label = label
         self.time_scale = None
+        self.opened = None
         self._ramp_asked = False
 
     def run(self) -> None:
@@ -250,6 +251,7 @@ class ReplayActivity(Activity):
         st = self.station
         traj = self.trajectory
         dev = open_device(st.device, purpose="replay")
+        self.opened = dev
         limits = SafetyLimits(speed=TEACH_SPEED_LIMIT, heartbeat=st.device.kind == "usb",
                               watchdog=st.watchdog)
         safe = SafePlant(dev.plant, limits)
@@ -443,7 +445,7 @@ class Station:
                 return False
             self._stopped_by_helper = True
             a.stop()
-            if a.status in ("running", "waiting"):
+            if a.status in ("running", "waiting") and a.kind != "play":
                 a.status = "stopping"
             self._changed()
             return True
@@ -576,10 +578,79 @@ class Station:
             t = self._library.get(name)
         return _path_json(t.load_trajectory())
 
+    # ---- play ----------------------------------------------------------------------------
+    def play(self, client: str | None, *, tasks: list[str], input_kind: str = "page",
+             input_arg: str | None = None, mode: str = "momentary", filters: dict[str, float] | None = None,
+             stop_switches=()) -> None:
+        """Start a play session (play mode only) through the session API."""
+        from ._play import PlayActivity
+
+        with self._lock:
+            self._check_control(client)
+            if self.mode != "play":
+                raise StationError("switch to play mode first (the Play tab)")
+            self._check_idle()
+            self._stopped_by_helper = False
+            self.activity = PlayActivity(self, tasks=tasks, input_kind=input_kind, input_arg=input_arg,
+                                         mode=mode, filters=filters, stop_switches=stop_switches)
+            self.activity.start()
+            self._changed()
+
+    def _session(self):
+        from ._play import PlayActivity
+
+        a = self.activity
+        if not isinstance(a, PlayActivity) or not a.running:
+            raise StationError("no play session is running")
+        return a
+
+    def play_switch(self, switch: int, event: str) -> None:
+        """The on-screen (or a program's) switch: pressed or released; the session's filters and
+        mode decide what it does."""
+        if event not in ("press", "release"):
+            raise StationError(f"event must be 'press' or 'release', got {event!r}")
+        if not (isinstance(switch, int) and 1 <= switch <= 16):
+            raise StationError(f"switch must be a number from 1 to 16, got {switch!r}")
+        a = self._session()
+        (a.session.press if event == "press" else a.session.release)(switch)
+
+    def play_task(self, client: str | None, name: str) -> None:
+        """The helper starts a task of the session (only from rest)."""
+        with self._lock:
+            self._check_control(client)
+        self._session().session.start_task(name)
+
+    def play_end(self, client: str | None) -> None:
+        with self._lock:
+            self._check_control(client)
+        self._session().end()
+
+    def play_log(self) -> pathlib.Path:
+        """The last play session's log file."""
+        from ._play import PlayActivity
+
+        a = self.activity
+        if not isinstance(a, PlayActivity):
+            raise StationError("no play session has run yet")
+        p = a.log_dir / "session.h5"
+        if not p.exists():
+            raise StationError("the session has no log yet")
+        return p
+
+    def take_events(self) -> list[dict[str, Any]]:
+        a = self.activity
+        take = getattr(a, "take_events", None)
+        return take() if take is not None else []
+
     # ---- live ----------------------------------------------------------------------------
     def live_frame(self) -> dict[str, Any] | None:
         a = self.activity
-        if a is None or a.reader is None:
+        if a is None:
+            return None
+        own = getattr(a, "frame", None)
+        if own is not None:
+            return own()
+        if a.reader is None:
             return None
         return a.reader.frame()
 

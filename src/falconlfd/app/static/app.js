@@ -376,8 +376,8 @@ $("switch").addEventListener("keyup", (e) => {
   if (e.key === "Enter") api("POST", "/api/play/switch", { switch: 1, event: "release" }).catch(showError);
 });
 function refreshPlay(st) {
-  const p = st.play || null;
   const a = st.activity;
+  const p = a && a.kind === "play" ? a.play : null;
   const live = a && a.kind === "play" && ["starting", "running", "stopping"].includes(a.status);
   $("play-setup").hidden = !!live;
   $("play-live").hidden = !live;
