@@ -72,14 +72,16 @@ def test_wall_clearance_of_the_workspace_box():
     assert wall_clearance([[0.07, 0.0, 0.12]]) < 0
 
 
-def test_smoothing_words_grow_smoother():
-    lam = [1e-6, 2e-6, 3e-6]
-    s = [smoothing_for(w, 1e-3, lam) for w in SMOOTHING_WORDS]
-    assert s[0] == "auto"
-    vals = [float(x.split("=")[1]) for x in s[1:]]
-    assert vals[0] < vals[1]
+def test_very_smooth_halves_the_cut_off_of_smooth():
+    axes = [{"cutoff_hz": 4.0, "lambda": 2.5e-3}, {"cutoff_hz": 5.0, "lambda": 1e-3},
+            {"cutoff_hz": 6.0, "lambda": 5e-4}]
+    assert smoothing_for("faithful", 1e-3) == "faithful" and smoothing_for("smooth", 1e-3) == "smooth"
+    lam = float(smoothing_for("very smooth", 1e-3, axes).split("=")[1])
+    assert lam == pytest.approx(1.0 / (1e-3 * (2 * np.pi * 2.0) ** 4), rel=1e-5)  # 2 Hz: half of 4 Hz
     with pytest.raises(InputError, match="smoothing must be one of"):
-        smoothing_for("silky", 1e-3, lam)
+        smoothing_for("silky", 1e-3, axes)
+    with pytest.raises(InputError, match="fit that first"):
+        smoothing_for("very smooth", 1e-3)
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +141,11 @@ def test_log_reader_hands_each_row_once_decimated():
     assert f2["x"][0][0] == pytest.approx(35.0) and f2["x"][-1][0] == pytest.approx(59.0)
     h = r.history()
     assert h["x"][0][0] == 0.0 and h["x"][-1][0] == pytest.approx(59.0)
+    log.n = 80  # a page joining now gets rows 0..59 (the others had them); the next frame 60..79
+    assert r.history()["x"][-1][0] == pytest.approx(59.0)
+    assert r.frame()["x"][0][0] == pytest.approx(60.0)
+    log.n = 90  # with no other page connected, the history takes every row and frames go on
+    assert r.history(advance=True)["x"][-1][0] == pytest.approx(89.0) and r.frame() is None
 
 
 # --------------------------------------------------------------------------------------

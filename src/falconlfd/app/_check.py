@@ -1,21 +1,23 @@
 r"""Check a demonstration: fit it at three plain-word smoothing levels and say what to watch.
 
 A helper chooses among *faithful*, *smooth* and *very smooth*; the numbers behind each
-word are shown next to it:
+word are shown next to it. The first two are the fitting's own criteria, the same as
+``falconlfd fit --smoothing faithful|smooth``:
 
 ===============  ===========================================================================
 word             smoothing
 ===============  ===========================================================================
-faithful         the automatic choice (discrepancy principle at the encoder noise level):
-                 the fit keeps everything the hand did beyond the sensor's noise
-smooth           no finer than a half-gain cut-off of :data:`SMOOTH_CUTOFF_HZ` (4 Hz)
-very smooth      no finer than :data:`VERY_SMOOTH_CUTOFF_HZ` (2 Hz)
+faithful         the discrepancy principle at the encoder noise level: the fit keeps
+                 everything the hand did beyond the sensor's noise, tremor included
+smooth           a cut-off below the helper's 8-12 Hz tremor adapted to the movement's
+                 speed, never less smooth than faithful (the fitting's default)
+very smooth      half the cut-off of *smooth* (:data:`VERY_SMOOTH_FACTOR`), never less smooth
 ===============  ===========================================================================
 
 A smoothing spline on samples spaced :math:`h` has the equivalent filter gain
 :math:`1 / (1 + \lambda h^{-1} \omega^4)` (:mod:`falconlfd.fitting._smoothing`), so a
-half-gain cut-off :math:`f_c` is :math:`\lambda = 1 / (h (2 \pi f_c)^4)`; *smooth* and
-*very smooth* take the larger of that and the automatic :math:`\lambda` of each axis.
+half-gain cut-off :math:`f_c` is :math:`\lambda = 1 / (h (2 \pi f_c)^4)`: halving the
+cut-off multiplies :math:`\lambda` by 16.
 
 Smoothness numbers
 ------------------
@@ -42,15 +44,14 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["SMOOTHING_WORDS", "SMOOTH_CUTOFF_HZ", "VERY_SMOOTH_CUTOFF_HZ", "CHILD_SPEED_LIMIT",
+__all__ = ["SMOOTHING_WORDS", "VERY_SMOOTH_FACTOR", "CHILD_SPEED_LIMIT",
            "WALL_CLEARANCE", "END_SPEED", "sparc", "ldlj", "wall_clearance", "smoothing_for",
            "check_demonstration", "Check", "FitSummary"]
 
 #: The plain words, in order of increasing smoothing.
 SMOOTHING_WORDS = ("faithful", "smooth", "very smooth")
-#: Half-gain cut-off of "smooth" and "very smooth" (Hz).
-SMOOTH_CUTOFF_HZ = 4.0
-VERY_SMOOTH_CUTOFF_HZ = 2.0
+#: The cut-off of "very smooth" as a fraction of that of "smooth".
+VERY_SMOOTH_FACTOR = 0.5
 #: Default child-mode speed limit (m/s): a replay for a child moves no faster (warned here).
 CHILD_SPEED_LIMIT = 0.25
 #: A path closer than this to a wall of the workspace box (m) is warned about.
@@ -63,6 +64,10 @@ END_WINDOW = 0.05
 SPARC_CUTOFF_HZ = 10.0
 SPARC_AMPLITUDE = 0.05
 SPARC_PAD = 4
+#: Longest gap between samples (s) the check bridges (the fitting's default is 0.05 s): a
+#: busy computer can stall a recording for a moment, and a helper is better served by a fit
+#: with a warning than by a refusal. Longer gaps are refused with the fitting's message.
+BRIDGE_GAP = 0.25
 #: Points per curve sent to the page (the plots need no more).
 PLOT_POINTS = 600
 
@@ -137,21 +142,21 @@ def _lam_for_cutoff(h: float, fc: float) -> float:
     return 1.0 / (h * (2.0 * math.pi * fc) ** 4)
 
 
-def smoothing_for(word: str, h: float, auto_lams) -> str:
+def smoothing_for(word: str, h: float, smooth_axes=None) -> str:
     """The smoothing string of :func:`~falconlfd.fitting.fit_trajectory` for a plain ``word``.
 
-    ``h`` is the demonstration's mean sample spacing (s) and ``auto_lams`` the per-axis
-    lambdas of the automatic ("faithful") fit.
+    ``h`` is the demonstration's mean sample spacing (s); ``smooth_axes`` the per-axis
+    smoothing records (``meta["smoothing"]["axes"]``) of the "smooth" fit, which "very
+    smooth" needs.
     """
-    if word == "faithful":
-        return "auto"
-    if word == "smooth":
-        fc = SMOOTH_CUTOFF_HZ
-    elif word == "very smooth":
-        fc = VERY_SMOOTH_CUTOFF_HZ
-    else:
+    if word in ("faithful", "smooth"):
+        return word
+    if word != "very smooth":
         raise InputError(f"smoothing must be one of {', '.join(SMOOTHING_WORDS)}, got {word!r}")
-    lam = max(_lam_for_cutoff(h, fc), max(float(v) for v in auto_lams))
+    if not smooth_axes:
+        raise InputError("'very smooth' is defined from the 'smooth' fit: fit that first")
+    fc = VERY_SMOOTH_FACTOR * min(float(a["cutoff_hz"]) for a in smooth_axes)
+    lam = max(_lam_for_cutoff(h, fc), max(float(a["lambda"]) for a in smooth_axes))
     return f"lambda={lam:.6g}"
 
 
@@ -202,7 +207,15 @@ def _raw_speed(t: np.ndarray, x: np.ndarray, window: float = 0.02) -> np.ndarray
 
 
 def _warnings(traj, speed: np.ndarray, child_limit: float) -> list[dict[str, str]]:
+    from ..fitting import DEFAULT_MAX_GAP
+
     out = []
+    gaps = traj.meta.get("gaps") or {}
+    if gaps.get("largest", 0.0) > DEFAULT_MAX_GAP:
+        out.append({"code": "gap",
+                    "text": f"About {gaps.get('missing', 0)} samples were lost (the longest gap "
+                            f"{gaps['largest'] * 1e3:.0f} ms); the fit bridges them. Look at the curves "
+                            "there, and record again if the movement was fast at that moment."})
     rate = traj.rate
     n_end = max(2, int(round(END_WINDOW * rate)))
     end_speed = float(np.mean(speed[-n_end:]))
@@ -241,13 +254,16 @@ def check_demonstration(demo, *, child_speed_limit: float = CHILD_SPEED_LIMIT) -
         raise InputError(f"child_speed_limit must be a positive speed in m/s, got {child_speed_limit!r}")
     h = float(np.mean(np.diff(demo.t)))
     fits: dict[str, FitSummary] = {}
-    auto = fit_trajectory(demo, smoothing="auto")
-    auto_lams = [a["lambda"] for a in auto.meta["smoothing"]["axes"]]
-    t_off = float(auto.meta["t_offset"])
     plot: dict[str, Any] = {}
+    smooth_axes = None
+    t_off = None
     for word in SMOOTHING_WORDS:
-        spec = smoothing_for(word, h, auto_lams)
-        traj = auto if word == "faithful" else fit_trajectory(demo, smoothing=spec)
+        spec = smoothing_for(word, h, smooth_axes)
+        traj = fit_trajectory(demo, smoothing=spec, max_gap=BRIDGE_GAP)
+        if word == "smooth":
+            smooth_axes = traj.meta["smoothing"]["axes"]
+        if t_off is None:
+            t_off = float(traj.meta["t_offset"])
         speed = np.linalg.norm(traj.xd, axis=1)
         t_abs = traj.t + float(traj.meta["t_offset"])
         x_at = np.column_stack([np.interp(demo.t, t_abs, traj.x[:, j]) for j in range(3)])

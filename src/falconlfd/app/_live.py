@@ -91,10 +91,15 @@ class LogReader:
             out["speed"] = np.nan_to_num(np.linalg.norm(v, axis=1) * 1e3).round(1).tolist()
         return out
 
-    def history(self) -> dict[str, Any]:
-        """Every row written so far, decimated to at most :data:`HISTORY_POINTS` (for a page
-        that connects while the run goes on)."""
-        n = int(self.log.n)
+    def history(self, *, advance: bool = False) -> dict[str, Any]:
+        """The rows already handed out in frames (decimated to at most
+        :data:`HISTORY_POINTS`), for a page that connects while the run goes on: with the
+        frames that follow it has every row once. ``advance`` (when no other page is
+        connected, so nobody misses them): every row written so far, and frames go on from
+        there."""
+        if advance:
+            self.cursor = int(self.log.n)
+        n = self.cursor
         if n == 0:
             return {"t": [], "x": [], "phase": []}
         step = max(TRACE_EVERY, int(math.ceil(n / HISTORY_POINTS)))
@@ -118,6 +123,9 @@ class LogReader:
         out = self._rows(a, n)
         per = log.period[max(a, 1):n]
         per = per[np.isfinite(per)]
+        if per.size == 0 and n - a >= 2:  # a play task's log holds the wall clock, not the period
+            per = np.diff(log.wall[a:n])
+            per = per[np.isfinite(per)]
         self.overruns += int(np.count_nonzero(log.overrun[a:n]))
         self.cycles = n
         k = n - 1

@@ -135,9 +135,11 @@ class Hub:
             self._put(json.dumps({"type": "state", "state": st.state()}), droppable=False)
         if a is None:
             return
-        events = st.take_events() if hasattr(st, "take_events") else []
-        if events:
+        events = st.take_events()
+        if events and self.clients:
             self._put(json.dumps({"type": "events", "events": events}), droppable=False)
+        if not self.clients:  # no page: no frame is made (the loop pays nothing for a view nobody sees)
+            return
         frame = st.live_frame()
         if frame is None:
             return
@@ -323,10 +325,12 @@ def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...
     @api.websocket("/api/live")
     async def live(ws: WebSocket):
         await ws.accept()
+        # the trace so far: the rows other pages already had in frames (or, with no other page,
+        # every row: frames then go on from there), so this page gets each row once
+        history = station.live_history(advance=not hub.clients)
         q = hub.add()
         try:
-            hello = {"type": "hello", "state": station.state(), "history": station.live_history(),
-                     "frame_hz": FRAME_HZ}
+            hello = {"type": "hello", "state": station.state(), "history": history, "frame_hz": FRAME_HZ}
             await ws.send_text(json.dumps(hello, allow_nan=False))
 
             async def pump():

@@ -39,11 +39,12 @@ TEACH_SPEED_LIMIT = 0.3
 PREVIEW_RATES = (0.25, 0.5, 0.75)
 #: Hard cap on one recording (s).
 RECORD_LIMIT = 120.0
-#: Watchdog (s) of the real Falcon (the safety layer's default) and of the simulated devices:
-#: a late cycle cannot hurt a simulated plant, so a busy machine (tests beside other work)
-#: must not stop its replays; the loop's timing is measured and shown all the same.
+#: Watchdog (s) of the real Falcon (the safety layer's default). The simulated devices run
+#: without one: a late cycle cannot hurt a simulated plant, and a shared machine's scheduler
+#: (tests beside other work) would stop their replays for nothing; the loop's timing is
+#: measured and shown all the same (the play session API makes the same choice).
 WATCHDOG_USB = 0.005
-WATCHDOG_SIMULATED = 0.1
+WATCHDOG_SIMULATED = None
 #: Seconds of the approach to a trajectory's start before a preview.
 APPROACH = 2.0
 
@@ -179,8 +180,7 @@ class RecordActivity(Activity):
         st = self.station
         dev = open_device(st.device, purpose="record")
         limits = SafetyLimits(workspace_margin=None, speed=None, estop_buttons=0,
-                              watchdog=(0.02 if st.device.kind == "usb" else st.watchdog)
-                              if self.gravity else None,
+                              watchdog=0.02 if self.gravity and st.device.kind == "usb" else None,
                               heartbeat=self.gravity and st.device.kind == "usb")
         safe = SafePlant(dev.plant, limits)
         meta = {"device": dev.plant.name, "controller": "gravity" if self.gravity else "zero torque",
@@ -204,7 +204,7 @@ class RecordActivity(Activity):
         try:
             out = run_record(safe, recorder, controller="gravity" if self.gravity else None,
                              start_button=0x1, stop_button=0x1, start=self._start, stop=self._stop,
-                             limit=RECORD_LIMIT, safety=safe, on_cycle=on_cycle)
+                             limit=RECORD_LIMIT, safety=safe, on_cycle=on_cycle, **st.pacing)
             self._attach(out.log)
             self.draft.stop_reason = out.stop_reason
             if out.stop_reason in ("stop",) and self.station._stopped_by_helper:
@@ -277,7 +277,7 @@ class ReplayActivity(Activity):
 
         try:
             log = run_replay(safe, ctrl, traj, approach=st.approach, settle=0.3, safety=safe,
-                             on_cycle=on_cycle, time_scale=ts, stop=ramp_done,
+                             on_cycle=on_cycle, time_scale=ts, stop=ramp_done, **st.pacing,
                              max_duration=2.0 * traj.duration / self.rate + 5.0)
             self._attach(log)
             if ramp_done.is_set():
@@ -307,10 +307,15 @@ class Station:
         Speed (m/s) above which a check warns "too fast for child mode".
     approach : float
         Seconds of the smooth approach to a trajectory's start before a preview.
+    device_pacing : bool, optional
+        Pace the loop as for the real Falcon (busy wait before each deadline, SCHED_FIFO
+        when permitted). Default: only for ``usb``; a simulated plant sleeps to each
+        deadline, which leaves the machine's other work alone (a benchmark asks for the
+        device's pacing on the emulated Falcon to measure what a page costs the loop).
     """
 
     def __init__(self, library, device: DeviceOptions, *, child_speed_limit: float = 0.25,
-                 approach: float = APPROACH) -> None:
+                 approach: float = APPROACH, device_pacing: bool | None = None) -> None:
         from ..dynamics import PAPER_PARAMETERS
 
         self.library_path = pathlib.Path(library)
@@ -319,6 +324,7 @@ class Station:
         if not (approach > 0 and np.isfinite(approach)):
             raise StationError(f"approach must be a positive number of seconds, got {approach!r}")
         self.approach = float(approach)
+        self.device_pacing = device.kind == "usb" if device_pacing is None else bool(device_pacing)
         self.nominal_mass = float(PAPER_PARAMETERS.m)
         self._lock = threading.RLock()
         self._library = None
@@ -335,8 +341,17 @@ class Station:
 
     # ---- library and drafts -------------------------------------------------------------
     @property
-    def watchdog(self) -> float:
-        """The safety layer's watchdog for this station's device (s)."""
+    def pacing(self) -> dict[str, Any]:
+        """``spin`` and ``realtime_priority`` for the loop (see ``device_pacing``)."""
+        from ..loop import SPIN
+
+        if self.device_pacing:
+            return {"spin": SPIN, "realtime_priority": 10}
+        return {"spin": 0.0, "realtime_priority": None}
+
+    @property
+    def watchdog(self) -> float | None:
+        """The safety layer's watchdog for this station's device (s; None: none)."""
         return WATCHDOG_USB if self.device.kind == "usb" else WATCHDOG_SIMULATED
 
     def _open_library(self) -> None:
@@ -433,7 +448,7 @@ class Station:
                     "device": {"kind": self.device.kind, "simulated": self.device.simulated},
                     "activity": act, "drafts": [d.to_json() for d in self.drafts.values()],
                     "library": str(self.library_path), "smoothing_words": list(SMOOTHING_WORDS),
-                    "preview_rates": list(PREVIEW_RATES),
+                    "preview_rates": list(PREVIEW_RATES), "retarget": _retarget_available(),
                     "child_speed_limit_mm_s": self.child_speed_limit * 1e3}
 
     # ---- actions ---------------------------------------------------------------------------
@@ -512,10 +527,13 @@ class Station:
             self._check_control(client)
             self._check_teach()
             d = self.draft(did)
-            base = d.trajectory() if d.edited is None else d.check.fits[d.word].trajectory
+            if d.check is None:
+                raise StationError(f"draft {d.id}: check it first (the fit is made by the check)")
+            base = d.check.fits[d.word].trajectory  # edits always start from the chosen fit
             new_start = None if start is None else np.asarray(start, dtype=float) * 1e-3
             new_end = None if end is None else np.asarray(end, dtype=float) * 1e-3
-            d.edited = retarget_trajectory(base, start=new_start, end=new_end)
+            d.edited = retarget_trajectory(base, start=new_start, end=new_end,
+                                           max_speed=TEACH_SPEED_LIMIT)
             d.edits = {"start_mm": (d.edited.start * 1e3).tolist(), "end_mm": (d.edited.end * 1e3).tolist()}
             self._changed()
             return {"draft": d.to_json(), "path": _path_json(d.edited)}
@@ -654,11 +672,12 @@ class Station:
             return None
         return a.reader.frame()
 
-    def live_history(self) -> dict[str, Any] | None:
+    def live_history(self, *, advance: bool = False) -> dict[str, Any] | None:
+        """The current activity's trace so far (see :meth:`~._live.LogReader.history`)."""
         a = self.activity
         if a is None or a.reader is None:
             return None
-        return a.reader.history()
+        return a.reader.history(advance=advance)
 
     def close(self, timeout: float = 5.0) -> None:
         """Stop what runs (zero torque) and close the library."""
@@ -670,6 +689,12 @@ class Station:
                 a.join(0.1)
         if self._library is not None:
             self._library.close()
+
+
+def _retarget_available() -> bool:
+    from ._retarget import available
+
+    return available()
 
 
 def _path_json(traj, points: int = 400) -> dict[str, Any]:

@@ -136,7 +136,7 @@ function updateTraces() {
     if (tr.xd[j].length === t.length && t.length) series.unshift({ t, y: tr.xd[j], color: C.task, width: 1.5, dash: [6, 4] });
     return { label: name, unit: "mm", series };
   });
-  if (tr.speed.length === t.length && t.length) lanes.push({ label: "speed", unit: "mm/s", series: [{ t, y: tr.speed, color: C.speed }] });
+  if (tr.speed.length === t.length && t.length) lanes.push({ label: "speed", unit: "mm/s", floor: 0, series: [{ t, y: tr.speed, color: C.speed }] });
   traces.set(lanes, 12);
 }
 function onFrame(f) {
@@ -156,7 +156,9 @@ function onFrame(f) {
 function fpsTick() {
   const now = performance.now();
   S.frames = S.frames.filter((t) => now - t < 1000);
-  $("fps").textContent = `${S.frames.length} fps`;
+  const a = S.state && S.state.activity;
+  const live = a && ["starting", "waiting", "running", "stopping"].includes(a.status);
+  $("fps").textContent = live || S.frames.length ? `${S.frames.length} fps` : "– fps";
   document.body.dataset.fps = String(S.frames.length);
 }
 setInterval(fpsTick, 500);
@@ -195,6 +197,7 @@ function applyState(st) {
     $("record-info").textContent = a.status === "waiting" ? "Waiting for the grip button…" : "Recording…";
   }
   fillDrafts(st, a);
+  $("retarget-box").hidden = !st.retarget;
   if (st.device.simulated) $("record-help").textContent =
     "Simulated device: press Record and a scripted hand shows the movement; press Stop recording when it rests.";
   if (play) refreshPlay(st);
@@ -202,13 +205,17 @@ function applyState(st) {
 function fillDrafts(st, a) {
   const sel = $("draft"), keep = sel.value;
   const ids = st.drafts.map((d) => d.id);
-  const same = sel.options.length === ids.length && [...sel.options].every((o, i) => o.value === ids[i]);
+  const key = JSON.stringify(st.drafts.map((d) => [d.id, d.duration_s, d.saved_as])) + (a ? a.status : "");
+  const same = fillDrafts.key === key;
+  fillDrafts.key = key;
   if (!same) {
     sel.innerHTML = "";
     for (const d of st.drafts.slice().reverse()) {
       const o = document.createElement("option");
       o.value = d.id;
-      o.textContent = `${d.id} · ${d.duration_s.toFixed(1)} s` + (d.saved_as ? ` · saved as “${d.saved_as}”` : "");
+      const rec = a && a.kind === "record" && a.draft === d.id && !["done", "stopped", "failed"].includes(a.status);
+      o.textContent = `${d.id} · ` + (rec ? "recording…" : `${d.duration_s.toFixed(1)} s`) +
+        (d.saved_as ? ` · saved as “${d.saved_as}”` : "");
       sel.appendChild(o);
     }
     if (a && a.kind === "record") sel.value = a.draft;
@@ -271,7 +278,7 @@ function showCheck() {
   const col = (arr, j) => arr.map((p) => p[j]);
   const lanes = ["x", "y", "z"].map((name, j) => ({ label: name, unit: "mm", series: [
     { t: raw.t, y: col(raw.x, j), color: C.raw, width: 1.5 }, { t: fit.t, y: col(fit.x, j), color: C.fit, width: 2.5 }] }));
-  lanes.push({ label: "speed", unit: "mm/s", series: [{ t: raw.t, y: raw.speed, color: C.raw, width: 1.5 },
+  lanes.push({ label: "speed", unit: "mm/s", floor: 0, series: [{ t: raw.t, y: raw.speed, color: C.raw, width: 1.5 },
                                                        { t: fit.t, y: fit.speed, color: C.fit, width: 2.5 }] });
   fitplot.set(lanes, null);
   const rows = [["Duration", `${fmt(n.duration_s, 2)} s (moving ${fmt(n.movement_s, 2)} s)`],

@@ -10,10 +10,11 @@ const COLORS = {
 const BOX = [[-60, 60], [-65, 65], [55, 185]];
 
 function fitCanvas(canvas) {
+  /* the drawing buffer follows the size the style sheet gives the canvas */
   const dpr = window.devicePixelRatio || 1;
   const w = Math.max(200, Math.round(canvas.clientWidth * dpr));
-  const h = Math.round(w * canvas.height / canvas.width);
-  if (canvas.width !== w) { canvas.width = w; canvas.height = h; }
+  const h = Math.max(120, Math.round(canvas.clientHeight * dpr));
+  if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
   return dpr;
 }
 
@@ -159,13 +160,18 @@ class LanePlot {
       const minSpan = lane.minSpan || 10;
       if (hi - lo < minSpan) { const m = (hi + lo) / 2; lo = m - minSpan / 2; hi = m + minSpan / 2; }
       const pad = (hi - lo) * 0.08; lo -= pad; hi += pad;
+      if (lane.floor !== undefined && lo < lane.floor) lo = lane.floor;
       c.strokeStyle = COLORS.grid; c.lineWidth = 1;
       c.strokeRect(left, y0, W - left - right, lh);
       c.fillStyle = COLORS.text;
-      c.fillText(lane.label, 6 * dpr, y0 + 16 * dpr);
-      c.fillText(hi.toFixed(0), 6 * dpr, y0 + 32 * dpr);
-      c.fillText(lo.toFixed(0), 6 * dpr, y0 + lh - 4 * dpr);
-      if (lane.unit) c.fillText(lane.unit, 6 * dpr, y0 + lh / 2 + 12 * dpr);
+      c.font = `bold ${13 * dpr}px sans-serif`;
+      c.fillText(lane.label + (lane.unit ? ` ${lane.unit}` : ""), 6 * dpr, y0 + 14 * dpr);
+      c.font = `${12 * dpr}px sans-serif`;
+      if (lh > 44 * dpr) {
+        const right_ = (txt, y) => c.fillText(txt, left - 6 * dpr - c.measureText(txt).width, y);
+        right_(hi.toFixed(0), y0 + 28 * dpr);
+        right_(lo.toFixed(0), y0 + lh - 4 * dpr);
+      }
       const X = (t) => left + (t - t0) / (t1 - t0) * (W - left - right);
       const Y = (v) => y0 + lh - (v - lo) / (hi - lo) * lh;
       for (const s of lane.series) {
