@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out/paper
 
-.PHONY: demo test lint bench install clean
+.PHONY: demo test lint bench install browser screenshots clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -14,7 +14,19 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,primitives,test]'
 	touch $(STAMP)
 
-install: $(STAMP)
+install: $(STAMP) browser
+
+# Debian's chromium for the app's browser tests (Playwright drives it; its own browser download
+# is not reachable). Idempotent: nothing happens when it is there; without apt (or root) the
+# browser tests say what is missing (and fail in CI).
+browser:
+	@test -x /usr/bin/chromium || { command -v apt-get >/dev/null && \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || \
+	  echo "warning: /usr/bin/chromium could not be installed; the app's browser tests need it"
+
+# the app's screenshots in docs/screenshots (the browser tests, saving each screen)
+screenshots: $(STAMP) browser
+	FALCONLFD_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/test_app_browser.py
 
 demo: $(STAMP)
 	$(VENV)/bin/falconlfd experiment paper --out $(OUT) --force
@@ -22,7 +34,7 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 
-test: lint
+test: lint browser
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

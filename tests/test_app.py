@@ -327,17 +327,18 @@ def test_live_frames_reach_a_websocket_and_a_drop_loses_nothing(server, station)
                     frames += 1
                     assert m["x"] and m["loop"]["cycles"] > 0
         n_before = station.activity.log.n  # the page is gone; the recording goes on
-        await asyncio.sleep(0.5)
-        assert station.activity.running and station.activity.log.n > n_before + 200
+        await asyncio.to_thread(_wait, lambda: station.activity.log.n > n_before + 200, 60.0, "more rows")
+        assert station.activity.running
         async with websockets.connect(url) as ws:
             hello = json.loads(await ws.recv())
             assert hello["history"]["t"] and hello["state"]["activity"]["status"] == "running"
             await ws.send(json.dumps({"type": "stop"}))
             await asyncio.to_thread(station.activity.join, 10)
-        return station.activity
+        return station.activity, n_before + 200
 
-    a = asyncio.run(go())
-    assert a.status == "done" and a.draft.samples > 500 and not math.isnan(a.draft.duration)
+    a, rows = asyncio.run(go())
+    # every row recorded while no page was connected is in the demonstration
+    assert a.status == "done" and a.draft.samples >= rows and not math.isnan(a.draft.duration)
 
 
 def test_cli_app_refuses_bad_options(tmp_path):

@@ -177,7 +177,7 @@ def test_teach_check_save_and_play_on_the_emulated_falcon(browser, server, stati
     page.click("#play-start")
     wait_activity(page, "play:running")
     page.wait_for_selector("#switch:not([hidden])")
-    page.wait_for_timeout(300)
+    page.wait_for_selector("#play-state:has-text('ready')")
     page.dispatch_event("#switch", "pointerdown")
     page.wait_for_timeout(80)
     page.dispatch_event("#switch", "pointerup")
@@ -238,7 +238,7 @@ def test_escape_stops_a_recording_from_the_keyboard(browser, server, station):
     page.focus("#record")
     page.keyboard.press("Enter")
     wait_activity(page, "record:running")
-    page.wait_for_timeout(500)
+    recorded(station, 0.2)
     page.keyboard.press("Escape")
     wait_activity(page, "record:done")
     assert station.activity.draft.samples > 100
@@ -256,8 +256,11 @@ def test_a_dropped_websocket_and_a_closed_page_lose_nothing(browser, server, sta
     assert station.activity.running
     page.context.close()  # the page goes away entirely
     n = station.activity.log.n
-    time.sleep(0.5)
-    assert station.activity.running and station.activity.log.n > n
+    t0 = time.monotonic()
+    while station.activity.log.n <= n + 100:  # the recording goes on without any page
+        assert time.monotonic() - t0 < T / 1000, "the recording stopped with the page"
+        time.sleep(0.02)
+    assert station.activity.running
     page = open_page(browser, server)  # a new page finds the recording and its trace
     wait_activity(page, "record:running")
     assert page.evaluate("view.robot.length") > 10
