@@ -407,3 +407,13 @@ def test_controllers_listed_twice_are_refused(capsys, tmp_path):
 
 def test_trajectory_fixture_is_valid(files):
     assert load_trajectory(files / "traj.h5").duration > 0.5
+
+
+def test_fit_errors_name_the_options_as_typed(files, tmp_path, capsys):
+    demo = load_demonstration(files / "demo.h5")
+    keep = (demo.t < 0.5) | (demo.t > 0.56)
+    gappy = tmp_path / "gappy.h5"
+    save_demonstration(type(demo).from_ticks(demo.t[keep], demo.ticks[keep]), gappy)
+    code, _, err = run(capsys, "fit", gappy, "-o", tmp_path / "t.h5")
+    assert code == 2 and "exceeds --max-gap = 0.05 s" in err and "raise --max-gap" in err
+    assert "max_gap" not in err and "samples lost" in err

@@ -38,7 +38,12 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
     tmp_path = pathlib.Path(tmp)
     try:
-        yield tmp_path
+        try:
+            yield tmp_path
+        except OSError as exc:  # name the file the user asked for, not the temporary one
+            if tmp_path.name in str(exc):
+                raise OSError(exc.errno, f"{target}: {exc.strerror or exc}") from None
+            raise
         with open(tmp_path, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp_path, target)

@@ -69,8 +69,15 @@ def fit(
                   [("DEMO", demo)], force=force)
     d = load_demonstration(demo)
     t0 = time.perf_counter()
-    traj = fit_trajectory(d, smoothing=spec, rate=rate, rest_to_rest=rest_to_rest, trim=trim,
-                          idle_threshold=idle_threshold, max_gap=max_gap, margin=margin)
+    try:
+        traj = fit_trajectory(d, smoothing=spec, rate=rate, rest_to_rest=rest_to_rest, trim=trim,
+                              idle_threshold=idle_threshold, max_gap=max_gap, margin=margin)
+    except InputError as exc:  # the fit speaks of its Python arguments; say the options as typed
+        msg = str(exc)
+        for arg, opt in (("max_gap", "--max-gap"), ("idle_threshold", "--idle-threshold"),
+                         ("margin", "--margin")):
+            msg = msg.replace(arg, opt)
+        raise type(exc)(msg) if type(exc).__init__ is InputError.__init__ else InputError(msg) from None
     elapsed = time.perf_counter() - t0
     save_trajectory(traj, out, source=d)
     typer.echo(f"fitted {d.n_samples} samples in {elapsed * 1e3:.1f} ms -> {out} "

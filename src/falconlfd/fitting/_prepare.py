@@ -139,9 +139,10 @@ def check_gaps(t: np.ndarray, max_gap: float = DEFAULT_MAX_GAP, source: str = "d
     big = np.flatnonzero(dt > max_gap)
     if big.size:
         i = int(big[0])
+        lost = max(round(dt[i] / period) - 1, 1)
         raise GapError(
             f"{source}: {dt[i]:.4g} s without samples after t = {t[i]:.6g} s (about "
-            f"{max(round(dt[i] / period) - 1, 1)} samples lost) exceeds max_gap = {max_gap:.4g} s; "
+            f"{lost} sample{'s' if lost != 1 else ''} lost) exceeds max_gap = {max_gap:.4g} s; "
             f"record the movement again, or raise max_gap to bridge it with a cubic")
     gaps = dt > GAP_FACTOR * period
     missing = int(np.sum(np.rint(dt[gaps] / period) - 1)) if gaps.any() else 0
