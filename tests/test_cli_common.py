@@ -99,6 +99,6 @@ def test_atomic_write_errors_name_the_target_not_the_temporary_file(tmp_path):
     from falconlfd._io import atomic_path
 
     target = tmp_path / "out.h5"
-    with pytest.raises(OSError, match="out.h5: No space left") as info, atomic_path(target) as tmp:
+    with pytest.raises(OSError, match=r"out\.h5: No space left") as info, atomic_path(target) as tmp:
         raise OSError(28, "No space left on device", str(tmp))
     assert ".tmp" not in str(info.value) and not list(tmp_path.iterdir())
