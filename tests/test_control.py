@@ -231,8 +231,10 @@ def test_toy_added_at_rest_holds_says_uncertain_and_resolves_once_moving():
     assert np.abs(g[rest] - g[0]).max() < 1e-9  # held: not driven anywhere while resting
     assert np.any(f[rest] & UNC)  # the sag under the unseen toy flags the estimate uncertain
     assert not np.any(f[(t > 1.5) & (t < 3.0)] & 12)  # never at a bound
-    assert not (f[-1] & UNC)  # resolved once the grip moved
+    moving = (t > 2.1) & (t < 3.3)
+    assert not np.any(f[moving] & UNC)  # resolved once the grip had moved for resolve_time
     assert abs(g[-1] - 60.0) < 6.0  # and the toy is known
+    assert f[-1] & UNC  # resting again at the end: flagged, since a toy could change unseen
 
 
 def test_rate_filter_keeps_torque_and_estimate_usable_under_one_tick_noise():

@@ -41,7 +41,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-from . import _fit, _identify, _play, _tasks  # noqa: E402,F401  (fit, show, export, recover; identify; play; tasks)
+from . import _fit, _identify, _play, _study, _tasks  # noqa: E402,F401  (fit...; identify; play; study; tasks)
 
 _COMMAND: dict = {}
 

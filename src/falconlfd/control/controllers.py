@@ -74,8 +74,10 @@ DEFAULT_REST_SPEED = 0.002
 DEFAULT_RESOLVE_TIME = 0.5
 #: Share of the adaptation gain while an estimate flagged uncertain at rest is resolved.
 RESOLVE_GAIN = 0.4
-#: Seconds of rest after a motion before a push off the reference flags the estimate.
+#: Seconds of rest after which the estimate is flagged uncertain (a toy may change unseen).
 SETTLE_TIME = 0.3
+#: Position error (m) at rest that means the grip was pushed off: a payload change for sure.
+PUSHED_OFF = 2.0e-4
 #: The mass's adaptation gain m_bar^2 / k of the paper's k = 500 at m_bar = 2 x 486.
 PAPER_MASS_GAIN = 972.0 ** 2 / 500.0
 #: Bits of ControllerState.payload_flags (and the run log's payload_flags column).
@@ -297,6 +299,7 @@ class TrackingController(_Measured):
         self._ed = np.empty(3)
         self._filter_primed = False
         self._uncertain = False
+        self._pushed = False
         self._moving_for = 0.0
         self._resting_for = 0.0
 
@@ -316,6 +319,7 @@ class TrackingController(_Measured):
         self._filter_primed = False
         self._ed_f[:] = 0.0
         self._uncertain = False
+        self._pushed = False
         self._moving_for = 0.0
         self._resting_for = 0.0
         self._publish()
@@ -356,7 +360,7 @@ class TrackingController(_Measured):
         self._holding = holding
         # resolving an uncertain estimate: the error gathered at rest arrives all at once, so
         # the adaptation runs at RESOLVE_GAIN of its gain until the flag clears
-        k_eff = self.k / RESOLVE_GAIN if (self._uncertain and not holding) else self.k
+        k_eff = self.k / RESOLVE_GAIN if (self._pushed and not holding) else self.k
         ok, self.gamma_hat = laws.tracking_step(
             self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
             self.gamma_hat, self.m_bar, k_eff, self._law, self.adapt, h, self.dead_zone, self._fmode,
@@ -367,16 +371,19 @@ class TrackingController(_Measured):
         if holding:
             self._moving_for = 0.0
             self._resting_for += h
-            # pushed off the reference while resting (not the settling just after a motion):
-            # the payload may have changed unseen
-            sf = self._ed_f + self.Lambda * self._e
-            if self._resting_for > SETTLE_TIME and float(sf @ sf) > (2.0 * max(self.dead_zone, 1e-3)) ** 2:
+            # resting: a toy added or removed now may go unseen (stiction hides up to c_s);
+            # pushed off the reference meanwhile (not the settling just after a motion), it
+            # certainly changed, and the error gathered will arrive at once when moving
+            if self._resting_for > SETTLE_TIME:
                 self._uncertain = True
+                if float(self._e @ self._e) > PUSHED_OFF ** 2:
+                    self._pushed = True
         elif self.adapt:
             self._resting_for = 0.0
             self._moving_for += h
             if self._uncertain and self._moving_for >= self.resolve_time:
                 self._uncertain = False
+                self._pushed = False
         st = self.state
         st.e = self._e.copy()
         st.s = self._s.copy()
