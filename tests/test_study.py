@@ -39,7 +39,7 @@ def test_study_runs_stores_resumes_and_reports(tmp_path, capsys):
     run_study(grid, out, workers=1, plots=False, progress=lambda d, n: seen.append((d, n)))
     assert seen == [(2, 2)]
     assert {f.name: f.stat().st_mtime_ns for f in files} == before
-    lost = [c for c in cases_of(grid) if not c.identified][0]
+    lost = next(c for c in cases_of(grid) if not c.identified)
     (out / "cases" / f"{lost.key}.json").unlink()
     seen.clear()
     run_study(grid, out, workers=1, plots=False, progress=lambda d, n: seen.append((d, n)))
