@@ -169,3 +169,27 @@ def test_identifies_the_mujoco_plant_better_than_table1():
     assert res.heldout_rms < 0.6 * res.table1_heldout_rms
     # the MuJoCo input link's centre of mass is not at Table 1's 30 degrees: varphi is found
     assert abs(math.degrees(res.params.varphi) - 30.0) > 5.0
+
+
+def test_play_session_loads_the_installed_profile(mismatched, tmp_path):
+    from falconlfd.play import Item, PlaySession
+    from falconlfd.play.inputs import ScriptInput
+    from falconlfd.trajectory import minimum_jerk_trajectory
+
+    _, res = mismatched
+    target = profile_path_for("sim")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    save_profile(profile_from_result(res, device="sim test"), target)
+    try:
+        traj = minimum_jerk_trajectory((0.0, -0.01, 0.11), (0.0, 0.01, 0.11), 0.5, rate=1000.0)
+        ev = tmp_path / "ev.csv"
+        ev.write_text("time_s,switch,event\n")
+        s = PlaySession(items=[Item.whole("reach", traj, 0.0)], device="sim", realtime=False, mode="timed",
+                        inputs=[ScriptInput(ev)], until_time=0.2)
+        s.start()
+        s.wait(30)
+        assert s.profile is not None and s.profile.params == res.params
+        assert s._controller.params == res.params
+        assert s.settings()["model"] == "profile of sim test"
+    finally:
+        target.unlink()

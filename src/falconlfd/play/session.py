@@ -288,6 +288,7 @@ class PlaySession:
         self._log = None
         self._inputs: list = []
         self._plant = None
+        self.profile = None  # the device profile the controller uses, once started
         self._t_wall0 = math.nan
 
     # ---- life cycle -------------------------------------------------------------------
@@ -317,8 +318,14 @@ class PlaySession:
             self._plant = plant
             self._simulated = simulated
             from ..control import make_controller
+            from ..profile import device_serial, find_profile
 
-            self._controller = make_controller(self._controller_name)
+            # this Falcon's identified model when a profile is installed (docs/device-profile.md)
+            self.profile = find_profile(device_serial(plant) or str(self.device))
+            if self.profile is not None:
+                self._controller = make_controller(self._controller_name, params=self.profile.params)
+            else:
+                self._controller = make_controller(self._controller_name)
             self.clock = SessionClock(bool(plant.realtime))
             self.engine = PlayEngine(self.items, self.mode, self.filters, inputs, dt=float(plant.dt),
                                      clock=self.clock, on_start=self._on_start, **self._engine_opts)
@@ -617,6 +624,7 @@ class PlaySession:
                 "until_tasks": self._engine_opts["until_tasks"],
                 "until_time": self._engine_opts["until_time"],
                 "controller": self._controller_name,
+                "model": (f"profile of {self.profile.device}" if self.profile is not None else "Table 1"),
                 "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "pid": os.getpid()}
 
