@@ -216,6 +216,10 @@ class SafePlant(PlantBase):
         Grip position at the last reading (m), NaN before the first.
     speed : float
         Filtered speed at the last reading (m/s).
+    budget : dict or None
+        The checked timing budget of a real-time device (:func:`timing_budget`).
+    last_reading : Reading or None
+        The reading of the last step, also one that tripped a stop (the loop logs it).
     """
 
     def __init__(self, plant: Plant, limits: SafetyLimits | None = None, *, clock=None) -> None:
