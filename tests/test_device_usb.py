@@ -60,6 +60,8 @@ class FakeFtdi:
 
     def open_from_device(self, dev):
         self.link = dev.link
+        if self.link.closed:  # a handle opened again after a close (PyFtdiTransport.reopen)
+            self.link.reopen()
 
     def write_data(self, data):
         return self._do(self.link.write, data)
@@ -178,3 +180,16 @@ def test_importing_the_package_loads_no_usb_library():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('pyftdi', 'usb', 'libusb_package')]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_whole_load_retry_reopens_through_pyftdi_api(bus):
+    # libnifalcon's tools close and reopen the device between whole firmware loads
+    link = PyFtdiTransport("B200")
+    first = link._ftdi
+    bus[1].link.inject("corrupt_echo", n=1)
+    dev = FalconDevice(link, firmware=dummy_firmware(), realtime=False)
+    dev.reset()
+    assert bus[1].link.uploads == 1 and bus[1].link.reopens == 1
+    assert link._ftdi is not first  # a fresh pyftdi handle after the reopen
+    assert link.pending() == 0  # the stand-in has no pyftdi read buffer: nothing is claimed
+    dev.close()

@@ -228,6 +228,7 @@ class EmulatedFalconLink:
         self.image = bytearray()
         self.uploads = 0
         self.handshakes = 0
+        self.reopens = 0  # USB reopens (between whole firmware loads)
         self._hand = hand
         self._power_up(firmware_loaded, homed)
 
@@ -422,9 +423,11 @@ class EmulatedFalconLink:
 
     def reopen(self) -> None:
         """Close and reopen the USB device: buffers and the FTDI's settings are lost, the
-        microcontroller keeps running (its state is unchanged)."""
-        self._check_plugged("reopen")
-        self.reopens = getattr(self, "reopens", 0) + 1
+        microcontroller keeps running (its state is unchanged). Also after :meth:`close`."""
+        if self.unplugged:
+            self._check_plugged("reopen")
+        self.closed = False
+        self.reopens += 1
         self.purge()
         self._loader_in.clear()
         self.baud, self.latency_ms = 9600, 16
