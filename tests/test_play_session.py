@@ -333,10 +333,14 @@ def test_api_actions_from_another_thread(traj, back, tmp_path):
     s = PlaySession(items=items, device="sim", realtime=True, mode="timed", inputs=[])
     sub = s.subscribe(10_000)
     s.start()
-    s.start_task("back")  # from rest: starts (with an approach: 'back' starts at P1)
+    s.start_task("back")  # refused: the robot is still settling
     seen = []
+    started = False
     for m in sub:
         seen.append(m)
+        if m["type"] == "state" and m["status"] == "ready" and not started:
+            started = True
+            s.start_task("back")  # from rest: starts (with an approach: 'back' starts at P1)
         if m["type"] == "task_start":
             s.start_task("reach")  # during motion: never queued
             s.pause()
@@ -346,8 +350,9 @@ def test_api_actions_from_another_thread(traj, back, tmp_path):
         if m["type"] == "task_end":
             s.close()
     ev = [m for m in seen if m["type"] == "event"]
-    assert [e["reason"] for e in ev][:3] == ["start: back", "ignored: moving (a start during motion never "
-                                             "queues)", "pause"]
+    assert [e["reason"] for e in ev][:4] == [
+        "refused: starting (the robot settles before the first task)", "start: back",
+        "ignored: moving (a start during motion never queues)", "pause"]
     ends = [m for m in seen if m["type"] == "task_end"]
     assert len(ends) == 1 and ends[0]["cause"] == "stop from app"
     assert seen[-1]["type"] == "ended" and seen[-1]["end_cause"] == "quit from closed by the helper"

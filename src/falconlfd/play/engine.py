@@ -52,8 +52,9 @@ from .modes import Mode
 
 __all__ = ["Item", "PlayEngine", "SessionClock", "STATUSES", "led_for_item"]
 
-#: Engine statuses (what a mode and the app see).
-STATUSES = ("ready", "moving", "paused", "stopping")
+#: Engine statuses (what a mode and the app see); "starting" while the robot settles at the
+#: session's start (no task starts then).
+STATUSES = ("starting", "ready", "moving", "paused", "stopping")
 _HIGHLIGHT_LEDS = (LED_GREEN, LED_BLUE, LED_RED, LED_GREEN | LED_BLUE, LED_BLUE | LED_RED,
                    LED_GREEN | LED_RED, LED_GREEN | LED_BLUE | LED_RED)
 
@@ -190,7 +191,8 @@ class PlayEngine:
                  clock: SessionClock, stop_time: float = 0.3, approach_speed: float = 0.05,
                  approach_gap: float = 0.001, rest_speed: float = 0.02,
                  stop_switches: set[int] | frozenset[int] = frozenset(), until_tasks: int | None = None,
-                 until_time: float | None = None, on_start=None, snapshot_every: int = 50) -> None:
+                 until_time: float | None = None, on_start=None, snapshot_every: int = 50,
+                 settle: float = 0.15) -> None:
         if not items:
             raise InputError("a play session needs at least one task")
         if mode.n_items != len(items):
@@ -219,7 +221,8 @@ class PlayEngine:
         self.records: queue.SimpleQueue = queue.SimpleQueue()
         self._posted: queue.SimpleQueue = queue.SimpleQueue()
         self.snapshot: dict[str, Any] = {"status": "starting"}
-        self.status = "ready"
+        self.status = "starting"
+        self.settle = float(settle)
         self.x_hold = np.full(3, np.nan)
         self.run: _Run | None = None
         self.counts = {"started": 0, "completed": 0, "stopped": 0, "accepted": 0, "filtered": 0}
@@ -247,6 +250,8 @@ class PlayEngine:
     def reference(self, k: int, t: float, out) -> int:
         self._t = t
         self.clock.now = t
+        if self.status == "starting" and t >= self.settle:
+            self.status = "ready"  # the controller holds the grip and its speed estimate has settled
         self._process_inputs(t)
         run = self.run
         x_d, xd_d, xdd_d = out
@@ -341,6 +346,8 @@ class PlayEngine:
             idx = self._item_named(ev.detail)
             if idx is None:
                 reason = f"ignored: no task {ev.detail!r} in this session"
+            elif self.status == "starting":
+                reason = "refused: starting (the robot settles before the first task)"
             elif self.status != "ready":
                 reason = f"ignored: {self.status} (a start during motion never queues)"
             else:
@@ -381,6 +388,8 @@ class PlayEngine:
         if c.kind == "start":
             if run is not None:
                 return f"refused: {self.status} (a start during motion never queues)"
+            if self.status == "starting":
+                return "refused: starting (the robot settles before the first task)"
             if self._quit or self._session_over(t):
                 return "refused: the session is ending"
             speed = float(np.linalg.norm(self._v)) if np.all(np.isfinite(self._v)) else math.inf

@@ -1,8 +1,9 @@
 """Access modes: pure state machines of (filtered) input events and time.
 
 A mode turns counted switch events into :class:`~falconlfd.play.events.Command` s for the
-engine, knowing only what the engine tells it: its status (``"ready"``: at rest and
-holding, ``"moving"``, ``"paused"``, ``"stopping"``) and when a task's motion ended. It
+engine, knowing only what the engine tells it: its status (``"starting"``: settling at
+the session's start, ``"ready"``: at rest and holding, ``"moving"``, ``"paused"``,
+``"stopping"``) and when a task's motion ended. It
 never sees a clock of its own: every call carries the session time, so a mode is tested
 on a fake clock with no device.
 
@@ -86,6 +87,8 @@ class Mode:
             raise InputError(f"item {item!r} is not one of 0..{self.n_items - 1}")
 
     def _busy(self, status: str) -> str:
+        if status == "starting":
+            return "ignored: starting (the robot settles before the first task)"
         return f"ignored: {status} (a press during motion never queues a task)"
 
 

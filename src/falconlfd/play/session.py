@@ -27,8 +27,8 @@ Published messages (each a dict with ``"type"``; a :class:`Subscription` is a bo
 queue that drops its oldest message when its reader falls behind, counting the drops):
 
 ``state``
-    :meth:`PlaySession.snapshot` about ten times a second: ``t``, ``status`` ("ready",
-    "moving", "paused", "stopping", "ended"), ``mode``, ``item``, ``next_item``,
+    :meth:`PlaySession.snapshot` about ten times a second: ``t``, ``status`` ("starting",
+    "ready", "moving", "paused", "stopping", "ended"), ``mode``, ``item``, ``next_item``,
     ``highlighted``, ``sigma`` (time scale), ``progress`` (0-1), ``approaching``,
     ``x_mm``, ``gamma_hat``, ``m_hat``, ``leds``, and the counts ``started``,
     ``completed``, ``stopped``, ``accepted``, ``filtered``.
