@@ -417,3 +417,14 @@ def test_fit_errors_name_the_options_as_typed(files, tmp_path, capsys):
     code, _, err = run(capsys, "fit", gappy, "-o", tmp_path / "t.h5")
     assert code == 2 and "exceeds --max-gap = 0.05 s" in err and "raise --max-gap" in err
     assert "max_gap" not in err and "samples lost" in err
+
+
+@pytest.mark.parametrize("argv", [
+    ["play", "--seed", "-1"], ["identify", "--seed", "-1"], ["app", "--seed", "-1"],
+    ["replay", "x.h5", "--seed", "4294967296"], ["tasks", "lib.db", "add", "t", "x.h5", "--toy-grams", "inf"],
+])
+def test_every_command_bounds_its_numbers(tmp_path, capsys, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and "Invalid value for" in flat(err), err
+    assert not list(tmp_path.iterdir())

@@ -35,7 +35,8 @@ def app_command(
     = "127.0.0.1",
     serial: Annotated[str | None, typer.Option(help="usb: serial of the Falcon (several attached).")] = None,
     firmware: Annotated[pathlib.Path | None, typer.Option(help="usb: the Falcon's firmware image.")] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated devices.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated devices [0 to 4294967295].", min=0,
+                                      max=2**32 - 1)] = 0,
     reach_duration: Annotated[float, typer.Option(
         help="sim/emulated: seconds of the scripted hand's reach " + caps(0.5, 30, "s"),
         callback=bounded(0.5, 30.0, "s"))] = 3.0,

@@ -36,7 +36,8 @@ def identify(
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Profile to write (JSON).")],
     duration: Annotated[float, typer.Option(help="Seconds of excitation (5-60).",
                                             callback=bounded(5.0, 60.0, "s"))] = 20.0,
-    seed: Annotated[int, typer.Option(help="Seed of the excitation (and of simulated devices).")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the excitation (and of simulated devices) "
+                                      "[0 to 4294967295].", min=0, max=2**32 - 1)] = 0,
     install: Annotated[bool, typer.Option(
         help="Also install the profile where replay, experiment and sessions find it (keyed by "
              "the USB serial, else by the device kind).")] = False,

@@ -104,7 +104,8 @@ def play(
     sound: Annotated[bool, typer.Option(help="scan: a sound cue per highlighted task (needs an audio "
                                         "player; silent without).")] = True,
     controller: Annotated[str, typer.Option(help="adaptive, computed_torque or pd.")] = "adaptive",
-    seed: Annotated[int, typer.Option(help="Seed of the simulated devices.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated devices [0 to 4294967295].", min=0,
+                                      max=2**32 - 1)] = 0,
     yes: Annotated[bool, typer.Option("--yes", help="usb: do not ask before the Falcon moves.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing session log in --log.")] = False,
     status: Annotated[bool | None, typer.Option(help="Live status line (default: on a terminal).")] = None,

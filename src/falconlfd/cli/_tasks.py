@@ -15,6 +15,7 @@ from typing import Annotated
 import typer
 
 from . import app
+from ._common import bounded
 
 tasks_app = typer.Typer(help="Build, edit and share a task library (a folder of tasks).",
                         no_args_is_help=True)
@@ -50,7 +51,8 @@ def add(ctx: typer.Context,
         name: Annotated[str, typer.Argument(help="The task's name (unique in the library).")],
         trajectory: Annotated[pathlib.Path, typer.Argument(help="Fitted trajectory (HDF5, from `fit`).")],
         toy: Annotated[str | None, typer.Option(help="The toy this task expects.")] = None,
-        toy_grams: Annotated[float | None, typer.Option(help="The toy's weight (g).", min=0.0)] = None,
+        toy_grams: Annotated[float | None, typer.Option(help="The toy's weight (g) [0 to 1000 g].",
+                                                        callback=bounded(0.0, 1000.0, "g"))] = None,
         notes: Annotated[str, typer.Option(help="Notes for helpers.")] = "",
         demonstration: Annotated[pathlib.Path | None, typer.Option(
             help="Source demonstration (default: the one embedded in the trajectory file).")] = None,
