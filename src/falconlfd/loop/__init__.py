@@ -36,13 +36,19 @@ column          meaning                                     shape    unit
 ``tau``         torque commanded                            (N, 3)   count
 ``gamma_hat``   payload estimate (m_hat = gamma_hat m_bar)  (N,)     1
 ``wall``        wall-clock start of the cycle               (N,)     s
+``late``        start minus the deadline ``t0 + slot dt``   (N,)     s
+``slot``        schedule slot (index + slots skipped)       (N,)     1
+``retries``     commands re-sent in the cycle               (N,)     1
+``stale``       late replies discarded in the cycle         (N,)     1
+``lost``        replies given up in the cycle               (N,)     1
 ==============  ==========================================  =======  ============
 
 Modules: ``runlog`` (:class:`RunLog`, its columns and HDF5 file), ``modes``
 (:func:`run_replay` with :func:`minimum_jerk` for its approach, :func:`run_record` with
 :class:`Recording`), ``_run`` (what both modes share: setup checks, writing a row, the
 exit path), ``program`` (:func:`run_program`, the open-ended loop of a play session),
-``_realtime`` (the pacer, the real-time process state, signal handling).
+``_realtime`` (the pacer, the real-time process state, signal handling), ``_writer`` (the
+recorder's writer thread of a real-time recording).
 """
 
 from __future__ import annotations
