@@ -67,12 +67,13 @@ __all__ = [
 ]
 
 
-def open_falcon(serial: str | None = None, *, firmware=None, **options) -> FalconDevice:
+def open_falcon(serial: str | None = None, *, firmware=None, clock=None, **options) -> FalconDevice:
     """The USB Falcon (with ``serial``, or the only one attached) as a :class:`FalconDevice`.
 
     ``firmware`` is the image or its path (default: ``$FALCONLFD_FIRMWARE``, then
     ``~/.config/falconlfd/firmware.bin``), needed only when the device runs no firmware
-    yet. ``options`` go to :class:`FalconDevice` (``notify``, ``homing`` ...).
+    yet. ``clock`` (default the system clock) serves the link's and the driver's deadlines.
+    ``options`` go to :class:`FalconDevice` (``notify``, ``homing``, ``homing_bit`` ...).
     """
-    link = PyFtdiTransport(serial)
-    return FalconDevice(link, firmware=firmware, realtime=True, **options)
+    link = PyFtdiTransport(serial, clock=clock)
+    return FalconDevice(link, firmware=firmware, realtime=True, clock=clock, **options)

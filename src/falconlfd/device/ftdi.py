@@ -15,7 +15,6 @@ pyftdi, pyusb and libusb are imported here only, on first use: importing
 from __future__ import annotations
 
 import contextlib
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -147,9 +146,14 @@ class PyFtdiTransport:
     usb_timeout : float
         Timeout of one USB transfer (s). Reads return early anyway: the chip answers every
         IN request within its latency timer, with status bytes when it has no data.
+    clock : Clock or callable, optional
+        Where a read's deadline comes from (default the system clock, :mod:`falconlfd.clock`).
     """
 
-    def __init__(self, serial: str | None = None, *, usb_timeout: float = 0.1) -> None:
+    def __init__(self, serial: str | None = None, *, usb_timeout: float = 0.1, clock=None) -> None:
+        from ..clock import as_clock
+
+        self._clock = as_clock(clock)
         backend = load_backend()
         try:
             from pyftdi.ftdi import Ftdi, FtdiError
@@ -227,11 +231,12 @@ class PyFtdiTransport:
         return n
 
     def read(self, n: int, timeout: float) -> bytes:
-        deadline = time.perf_counter() + timeout
+        clock = self._clock
+        deadline = clock.now() + timeout
         got = bytearray()
         while len(got) < n:
             got += self._call("read", self._ftdi.read_data, n - len(got))
-            if len(got) >= n or time.perf_counter() >= deadline:
+            if len(got) >= n or clock.now() >= deadline:
                 break
         return bytes(got)
 
