@@ -428,3 +428,22 @@ def test_every_command_bounds_its_numbers(tmp_path, capsys, monkeypatch, argv):
     code, out, err = run(capsys, *argv)
     assert code == 2 and "Invalid value for" in flat(err), err
     assert not list(tmp_path.iterdir())
+
+
+def test_record_that_cannot_write_its_file_keeps_the_journal_and_says_where(tmp_path, capsys, monkeypatch):
+    import falconlfd.storage as st
+
+    def full_disk(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(st, "save_demonstration", full_disk)
+    out, log = tmp_path / "d.h5", tmp_path / "l.h5"
+    code, _, err = run(capsys, "record", "--device", "emulated", "-o", out, "--reach-duration", "0.5",
+                       "--log", log)
+    assert code == 3, err
+    j = journal_path_for(out)
+    assert f"samples are kept in {j} (falconlfd recover {j})" in err and "No space left" in err
+    assert j.exists() and not out.exists() and RunLog.load(log).n > 0
+    monkeypatch.undo()
+    code, out_text, _ = run(capsys, "recover", j)
+    assert code == 0 and load_demonstration(out).n_samples > 0

@@ -612,7 +612,8 @@ class DemonstrationRecorder:
         """
         if self._closed:
             if self.demonstration is None:
-                raise InputError("the recorder was discarded")
+                kept = (f"; its samples are in {self.journal_path}" if self.journal_path.exists() else "")
+                raise InputError(f"the recorder was discarded or could not write {self.path}{kept}")
             return self.demonstration
         self.flush(fsync=True)
         if self._n == 0:
@@ -621,7 +622,12 @@ class DemonstrationRecorder:
         rec = np.frombuffer(bytes(self._buf), dtype=_RECORD_DTYPE)
         demo = Demonstration.from_ticks(rec["t"].copy(), rec["ticks"].astype(np.int64),
                                         rec["buttons"].astype(np.int64), self.meta)
-        save_demonstration(demo, self.path)
+        try:
+            save_demonstration(demo, self.path)
+        except BaseException:  # keep the journal, but no longer hold its lock: it can be recovered
+            self._fh.close()
+            self._closed = True
+            raise
         self._fh.close()
         self._closed = True
         self.journal_path.unlink()

@@ -430,6 +430,16 @@ def record(
         except PlantError as exc:  # a safety stop or a device failure mid-run: exit 3, keep the log
             error = exc
             run_log = _partial_log(exc)
+        except (InputError, OSError) as exc:  # the run went well, writing the file did not
+            run_log = getattr(exc, "run_log", None)
+            if run_log is None or not journal.exists():
+                raise
+            line.done()
+            _say(f"error: the demonstration could not be written to {output} ({exc}); its "
+                 f"{recorder.n_samples} samples are kept in {journal} (falconlfd recover {journal})")
+            if log_path is not None:
+                _say(f"run log: {_save_log(run_log, log_path)}")
+            raise typer.Exit(_STOPPED) from None
     finally:
         _close(safe, line)
     if error is not None:

@@ -5,6 +5,7 @@ same cycle structure (setup, warm-up, cycle, exit), kept in step here."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -459,6 +460,8 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                 close_err = exc
             if close_err is not None:
                 if exc_out is None:
+                    with contextlib.suppress(Exception):
+                        close_err.run_log = log  # type: ignore[attr-defined]  # the run itself went well
                     raise close_err
                 exc_out.add_note(f"closing the recorder also failed: {close_err}")
     log.meta["samples"] = samples
