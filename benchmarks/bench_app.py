@@ -40,11 +40,14 @@ def _wait(pred, timeout: float = 60.0) -> None:
 
 
 @contextlib.contextmanager
-def _all_cores():
-    """Children spawned inside inherit every core (the browser is not on the loop's core)."""
+def _other_cores():
+    """Children spawned inside run on the cores other than the loop's (the browser is not on
+    the loop's core, as a tablet would not be); on a one-core machine, on that core."""
     try:
         old = os.sched_getaffinity(0)
-        os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+        every = set(range(os.cpu_count() or 1))
+        others = every - old or every
+        os.sched_setaffinity(0, others)
     except (AttributeError, OSError):
         yield
         return
@@ -85,7 +88,7 @@ def run() -> list[Row]:
             with contextlib.suppress(ImportError):
                 from playwright.sync_api import sync_playwright
 
-                with _all_cores():
+                with _other_cores():
                     pw = sync_playwright().start()
                     browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
                         "--no-sandbox", "--disable-gpu", "--disable-background-networking",

@@ -233,7 +233,7 @@ def test_the_stop_button_during_motion_ramps_the_replay_to_rest(browser, server,
     page.context.close()
 
 
-def test_escape_stops_a_recording_from_the_keyboard(browser, server, station):
+def test_escape_and_space_stop_a_recording_from_the_keyboard(browser, server, station):
     page = open_page(browser, server)
     page.focus("#record")
     page.keyboard.press("Enter")
@@ -242,6 +242,16 @@ def test_escape_stops_a_recording_from_the_keyboard(browser, server, station):
     page.keyboard.press("Escape")
     wait_activity(page, "record:done")
     assert station.activity.draft.samples > 100
+    page.check("#gravity")  # Space ticks a box (its own meaning there) ...
+    page.focus("#gravity")
+    page.keyboard.press(" ")
+    assert not page.is_checked("#gravity") and station.activity.status == "done"
+    page.focus("#record")
+    page.keyboard.press("Enter")
+    wait_activity(page, "record:running")
+    recorded(station, 0.2)
+    page.keyboard.press(" ")  # ... and stops everywhere else
+    wait_activity(page, "record:done")
     page.context.close()
 
 

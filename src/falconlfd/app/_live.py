@@ -48,7 +48,16 @@ def grams_estimate(log, n: int, nominal_mass: float, window: int = ESTIMATE_WIND
 
 
 def _mm(a: np.ndarray) -> list:
-    return np.nan_to_num(a * 1e3, nan=0.0).round(2).tolist()
+    return np.nan_to_num(a * 1e3, nan=0.0, posinf=0.0, neginf=0.0).round(2).tolist()
+
+
+def _s(t: np.ndarray) -> list:
+    return np.nan_to_num(t, nan=0.0, posinf=0.0, neginf=0.0).round(4).tolist()
+
+
+def _f(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
 
 
 class LogReader:
@@ -81,7 +90,7 @@ class LogReader:
         if idx[-1] != b - 1:
             idx = np.append(idx, b - 1)  # the newest row always
         x = log.truth_x if log.has_truth else log.x
-        out = {"t": np.round(getattr(log, self.time_column)[idx], 4).tolist(), "x": _mm(x[idx]),
+        out = {"t": _s(getattr(log, self.time_column)[idx]), "x": _mm(x[idx]),
                "phase": log.phase[idx].astype(int).tolist()}
         xd = log.x_d[idx]
         if np.isfinite(xd).any():
@@ -106,10 +115,13 @@ class LogReader:
         log = self.log
         idx = np.append(np.arange(0, n - 1, step), n - 1)
         x = log.truth_x if log.has_truth else log.x
-        out = {"t": np.round(getattr(log, self.time_column)[idx], 4).tolist(), "x": _mm(x[idx]),
+        out = {"t": _s(getattr(log, self.time_column)[idx]), "x": _mm(x[idx]),
                "phase": log.phase[idx].astype(int).tolist()}
         if np.isfinite(log.x_d[idx]).any():
             out["x_d"] = _mm(log.x_d[idx])
+        v = log.truth_v[idx] if log.has_truth else log.v[idx]
+        if np.isfinite(v).any():
+            out["speed"] = np.nan_to_num(np.linalg.norm(v, axis=1) * 1e3).round(1).tolist()
         return out
 
     def frame(self) -> dict[str, Any] | None:
@@ -134,8 +146,8 @@ class LogReader:
                        "period_ms_mean": round(float(per.mean()) * 1e3, 4) if per.size else None,
                        "period_ms_max": round(float(per.max()) * 1e3, 4) if per.size else None,
                        "realtime": bool(log.realtime)}
-        out["now"] = {"t": float(log.t[k]), "phase": int(log.phase[k]), "buttons": int(log.buttons[k]),
-                      "gamma_hat": None if not math.isfinite(log.gamma_hat[k]) else float(log.gamma_hat[k]),
+        out["now"] = {"t": _f(getattr(log, self.time_column)[k]), "phase": int(log.phase[k]),
+                      "buttons": int(log.buttons[k]), "gamma_hat": _f(log.gamma_hat[k]),
                       "grams": grams, "grams_sd": sd}
         if log.has_truth and math.isfinite(float(log.truth_payload[k])):
             from ..units import GRAMS_PER_MASS_UNIT

@@ -97,6 +97,32 @@ class TaskBody(BaseModel):
     name: str
 
 
+#: SCHED_FIFO priority of the server's event-loop thread when the loop is paced as for a
+#: device (the loop itself asks for 10): below the loop, above ordinary processes.
+SERVER_PRIORITY = 5
+
+
+def _below_the_loop(state) -> None:
+    """Best effort: the event-loop thread under SCHED_FIFO below the loop's priority.
+
+    The loop thread needs the interpreter lock at each deadline; if the server's thread
+    holds it and the operating system gives the core to another process meanwhile, the
+    loop waits for the whole time slice (a priority inversion through the lock). Above
+    ordinary processes and below the loop, the server's short bursts finish at once. Where
+    the process may not (an ordinary user), nothing changes; ``state.server_fifo`` says.
+    Threads started from this one inherit the policy; the station's activities go back to
+    the ordinary policy first (the loop then asks for its own).
+    """
+    import os
+
+    state.server_fifo = False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(SERVER_PRIORITY))
+        state.server_fifo = True
+    except (AttributeError, OSError, ValueError) as exc:
+        state.server_fifo_error = f"{type(exc).__name__}: {exc}"
+
+
 class Hub:
     """Sends frames, state changes and events to every connected page."""
 
@@ -176,6 +202,8 @@ def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
+        if station.device_pacing:
+            _below_the_loop(api.state)
         task = asyncio.create_task(hub.run())
         try:
             yield

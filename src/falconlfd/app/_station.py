@@ -97,6 +97,16 @@ class Draft:
                 "error": self.error, "file": str(self.demo_path)}
 
 
+def _ordinary_scheduling() -> None:
+    """This thread under the ordinary policy (a thread inherits its creator's: the server's
+    event loop may run under SCHED_FIFO, see :mod:`._server`); best effort."""
+    import os
+
+    with contextlib.suppress(AttributeError, OSError):
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 class Activity:
     """Something that runs on the device in a thread of the server."""
 
@@ -133,6 +143,7 @@ class Activity:
             self.reader = LogReader(log, self.station.nominal_mass)
 
     def _main(self) -> None:
+        _ordinary_scheduling()
         try:
             self.run()
             if self.status not in ("failed", "stopped"):

@@ -65,9 +65,11 @@ async function stopAll() {
 }
 $("stop").addEventListener("click", stopAll);
 document.addEventListener("keydown", (e) => {
+  // Escape always stops; Space stops too, except where it has its own meaning (typing text,
+  // ticking a box, opening a list): there Enter or Escape remain
   const tag = (e.target && e.target.tagName) || "";
-  const typing = tag === "INPUT" && !["checkbox", "radio"].includes(e.target.type) || tag === "TEXTAREA";
-  if (e.key === "Escape" || (e.key === " " && !typing)) {
+  const own = tag === "INPUT" || tag === "TEXTAREA" || tag === "SELECT" || tag === "SUMMARY";
+  if (e.key === "Escape" || (e.key === " " && !own)) {
     e.preventDefault();
     stopAll();
   }
