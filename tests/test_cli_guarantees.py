@@ -447,3 +447,16 @@ def test_record_that_cannot_write_its_file_keeps_the_journal_and_says_where(tmp_
     monkeypatch.undo()
     code, out_text, _ = run(capsys, "recover", j)
     assert code == 0 and load_demonstration(out).n_samples > 0
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["replay", "{d}/traj.h5", "-o", "{t}/r.h5", "--realtime"], "--realtime applies to --device emulated"),
+    (["replay", "{d}/traj.h5", "-o", "{t}/r.h5", "--serial", "A1"], "--serial picks one of several"),
+    (["replay", "{d}/traj.h5", "-o", "{t}/r.h5", "--firmware", "{d}/demo.h5"], "--firmware applies to"),
+    (["record", "--device", "usb", "-o", "{t}/d.h5", "--hand", "{d}/demo.h5"], "--hand scripts the emulated"),
+    (["record", "--device", "usb", "-o", "{t}/d.h5", "--realtime"], "always runs in real time"),
+])
+def test_options_that_would_do_nothing_are_refused(files, tmp_path, capsys, argv, match):
+    code, _, err = run(capsys, *[a.format(d=files, t=tmp_path) for a in argv])
+    assert code == 2 and match in err, err
+    assert not list(tmp_path.iterdir())

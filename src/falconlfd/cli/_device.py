@@ -302,6 +302,19 @@ def _parse_payload(text: str, run_end: float):
     return sched
 
 
+def _check_device_options(kind: str, *, realtime: bool, firmware, serial, hand=None) -> None:
+    """Refuse options that would do nothing on this device (rather than ignore them)."""
+    if realtime and kind != "emulated":
+        raise InputError(f"--realtime applies to --device emulated; --device {kind} "
+                         + ("always runs in real time" if kind == "usb" else "runs in virtual time"))
+    if firmware is not None and kind not in ("usb", "emulated"):
+        raise InputError(f"--firmware applies to --device usb or emulated, not {kind}")
+    if serial is not None and kind != "usb":
+        raise InputError(f"--serial picks one of several USB Falcons; it needs --device usb, not {kind}")
+    if hand is not None and kind != "emulated":
+        raise InputError("--hand scripts the emulated Falcon's hand; it needs --device emulated")
+
+
 def _interrupted(exc: KeyboardInterrupt, kept: list[str]) -> typer.Exit:
     """Say what an interruption kept; return the Exit with the shell's code."""
     what = "; ".join(kept) if kept else "nothing had been recorded yet"
@@ -368,6 +381,7 @@ def record(
                          f"{journal}) or delete it")
     if fault and kind != "emulated":
         raise InputError("--fault needs --device emulated")
+    _check_device_options(kind, realtime=realtime, firmware=firmware, serial=serial, hand=hand)
     hand_fn = buttons = p0 = None
     run_end = duration
     if kind == "emulated":
@@ -581,6 +595,7 @@ def replay(
                          "the holder")
     if fault and kind != "emulated":
         raise InputError("--fault needs --device emulated")
+    _check_device_options(kind, realtime=realtime, firmware=firmware, serial=serial)
     faults = _parse_faults(fault, run_end, "the trajectory's start")
     schedule = _TrajectoryClock(_parse_payload(payload, run_end))
     chosen = load_profile(profile) if profile is not None else None
