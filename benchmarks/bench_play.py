@@ -12,7 +12,8 @@ run rows (the plant's true position):
   the direction of motion (0 when it never passes it).
 
 Target (issue 11): at rest within 0.3 s, overshoot under 1 mm. Baseline in the same run: the
-shortest stop time the engine accepts (0.05 s), an abrupt stop.
+shortest stop time the engine accepts (0.05 s), an abrupt stop. The reference's ramp lasts
+the stop time less ``RAMP_MARGIN`` (0.1 s), the time left for the controller's lag.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "src"))
 from _harness import Row
 from falconlfd.geometry import HOME
 from falconlfd.play import Item, PlaySession, load_session_log
+from falconlfd.play.engine import RAMP_MARGIN
 from falconlfd.play.inputs import ScriptInput
 from falconlfd.trajectory import minimum_jerk_trajectory
 
@@ -43,9 +45,10 @@ def stop_figures(plant_name: str, duration: float, stop_time: float, toy_grams: 
     p1 = p0 + np.array([0.06, 0.0, 0.0])
     traj = minimum_jerk_trajectory(p0, p1, duration, rate=1000.0)
     t_press = 0.5
-    # the start ramps the time scale up over the stop time (phase lag stop_time / 2), so the
-    # reach is at its peak speed (tau = duration / 2) at:
-    t_release = round(t_press + stop_time + duration / 2 - stop_time / 2, 3)
+    # the start ramps the time scale up over the ramp (phase lag ramp / 2), so the reach is at
+    # its peak speed (tau = duration / 2) at:
+    ramp = max(0.05, stop_time - RAMP_MARGIN)
+    t_release = round(t_press + ramp + duration / 2 - ramp / 2, 3)
     with tempfile.TemporaryDirectory() as tmp:
         ev = pathlib.Path(tmp) / "ev.csv"
         ev.write_text(f"{t_press},1,press\n{t_release},1,release\n")
@@ -53,7 +56,6 @@ def stop_figures(plant_name: str, duration: float, stop_time: float, toy_grams: 
         s = PlaySession(items=[Item.whole("reach", traj, toy_grams)], plant=plant, device="sim",
                         realtime=False, mode="momentary", inputs=[ScriptInput(ev)], stop_time=stop_time,
                         until_time=t_release + 2.0, log_dir=tmp)
-        s._toy_for_bench = toy_grams
         s.start()
         summary = s.wait(600)
         runs = load_session_log(pathlib.Path(tmp) / "session.h5", runs=True)["runs"]
@@ -114,7 +116,7 @@ def run() -> list[Row]:
                     f"abrupt (0.05 s ramp): {base['at_rest']:.3f} s", "< 0.3 s",
                     "met" if f["at_rest"] < 0.3 else "NOT met"),
                 Row("play", f"stop: reference still after release ({label})", f["reference_stop"], "s",
-                    f"abrupt: {base['reference_stop']:.3f} s", "= stop time 0.3 s", ""),
+                    f"abrupt: {base['reference_stop']:.3f} s", "= 0.3 s - RAMP_MARGIN", ""),
                 Row("play", f"stop: distance after release ({label})", f["distance"] * 1e3, "mm",
                     f"abrupt: {base['distance'] * 1e3:.2f} mm", "", ""),
                 Row("play", f"stop: overshoot past the hold point ({label})", f["overshoot"] * 1e3, "mm",

@@ -220,7 +220,7 @@ def test_approach_payload_carry_over_and_leds(traj, back, tmp_path):
     k = np.arange(len(leds)) + 1  # step k carries the command of cycle k - 1
     assert leds[(k > 10) & (k < 150)].tolist() == [LED_GREEN] * 139  # ready
     assert np.all(leds[(k > 400) & (k < 900)] == LED_BLUE)  # moving
-    assert np.all(leds[(k > 5010) & (k < 6250)] == LED_RED)  # stopping, then stopped for 1 s
+    assert np.all(leds[(k > 5010) & (k < 6150)] == LED_RED)  # stopping, then stopped for 1 s
     assert np.all(leds[(k > 6400) & (k < 6900)] == LED_GREEN)  # ready again
     assert t2["cause"] == "stop from script:ev.csv" and not t2["completed"]
 
@@ -356,3 +356,40 @@ def test_api_actions_from_another_thread(traj, back, tmp_path):
     ends = [m for m in seen if m["type"] == "task_end"]
     assert len(ends) == 1 and ends[0]["cause"] == "stop from app"
     assert seen[-1]["type"] == "ended" and seen[-1]["end_cause"] == "quit from closed by the helper"
+
+
+def test_a_device_fault_ends_the_session_with_a_safety_event(traj, tmp_path):
+    from falconlfd.device import emulated_falcon
+
+    dev = emulated_falcon(realtime=False, homed=True, seed=0)
+    dev.link.schedule(0.6, "unplug")  # mid-task (simulated time)
+    rows = [(0.2, 1, "press"), (0.3, 1, "release")]
+    s = PlaySession(items=[Item.whole("reach", traj)], plant=dev, device="emulated", realtime=False,
+                    mode="timed", inputs=[script(tmp_path, rows)], log_dir=tmp_path / "log")
+    s.start()
+    summary = s.wait(120)
+    dev.close()
+    assert summary["error"] is not None and summary["safety_events"], summary
+    t = summary["tasks"][0]
+    assert not t["completed"] and t["cause"] != "completed"
+    log = summarize(tmp_path / "log" / "session.h5")
+    assert log["safety_events"] and log["tasks_stopped"] == 1 and log["complete"]
+
+
+def test_mujoco_plant_session(traj, tmp_path):
+    pytest.importorskip("mujoco")
+    rows = [(0.2, 1, "press"), (0.3, 1, "release")]
+    summary, _ = play([Item.whole("reach", traj)], rows, tmp_path, mode="timed", device="mujoco",
+                      until_tasks=1, until_time=None)
+    assert summary["tasks_completed"] == 1 and summary["error"] is None
+
+
+def test_scan_cue_tone_is_a_wav():
+    import io
+    import wave
+
+    from falconlfd.play.sound import tone_wav
+
+    with wave.open(io.BytesIO(tone_wav(3)), "rb") as w:
+        assert w.getnchannels() == 1 and w.getframerate() == 22050 and w.getnframes() == int(0.25 * 22050)
+    assert tone_wav(0) != tone_wav(1)  # a pitch per item

@@ -7,8 +7,9 @@ task runs, the hold point (the robot keeps the toy where the last task left it);
 task, the task's motion through a :class:`~falconlfd.timescale.TimeScale` whose named
 holds pause it (``"pause"``: a release in momentary), stop it (``"stop"``: the separate
 stop, the session ending) or end a segment at rest (``"end"``). Every ramp of the time
-scale lasts the *stop time*: motion stops within it, smoothly, and resumes from where it
-held.
+scale lasts the *stop time* less :data:`RAMP_MARGIN` (the time the controller needs to
+bring the grip itself to rest): the robot stops within the stop time, smoothly, and
+resumes from where it held.
 
 Motion starts only from rest: a start is refused unless the engine is ready (no task) and
 the grip's speed is under ``rest_speed``; a task whose start is more than
@@ -50,8 +51,13 @@ from .events import Command, Decision, InputEvent
 from .filters import FilterBank
 from .modes import Mode
 
-__all__ = ["Item", "PlayEngine", "SessionClock", "STATUSES", "led_for_item"]
+__all__ = ["Item", "PlayEngine", "SessionClock", "STATUSES", "RAMP_MARGIN", "led_for_item"]
 
+#: Time (s) the stop's ramp leaves for the controller to bring the grip itself to rest: the
+#: time scale reaches zero ``RAMP_MARGIN`` before the stop time, so the robot (not only its
+#: reference) is at rest within it (measured lag of the tracking controller: up to 0.08 s
+#: on the simulator and the MuJoCo plant, benchmarks/bench_play.py).
+RAMP_MARGIN = 0.1
 #: Engine statuses (what a mode and the app see); "starting" while the robot settles at the
 #: session's start (no task starts then).
 STATUSES = ("starting", "ready", "moving", "paused", "stopping")
@@ -170,7 +176,8 @@ class PlayEngine:
         The plant's control period (s).
     clock : SessionClock
     stop_time : float
-        Duration of every ramp of the time scale (s): a stop is complete within it.
+        A stop is complete within it (s): every ramp of the time scale lasts
+        ``stop_time - RAMP_MARGIN`` (at least 0.05 s).
     approach_speed : float
         Peak speed of an approach (m/s).
     approach_gap : float
@@ -208,6 +215,7 @@ class PlayEngine:
         self.dt = float(dt)
         self.clock = clock
         self.stop_time = float(stop_time)
+        self.ramp = max(0.05, self.stop_time - RAMP_MARGIN)  # every ramp of the time scale
         self.approach_speed = float(approach_speed)
         self.approach_gap = float(approach_gap)
         self.rest_speed = float(rest_speed)
@@ -452,7 +460,7 @@ class PlayEngine:
                                     "approach": T_app, "gamma_hat": float(self._gamma)}))
 
     def _clock(self, tau0: float) -> TimeScale:
-        ts = TimeScale(1.0, ramp=self.stop_time, tau0=tau0)
+        ts = TimeScale(1.0, ramp=self.ramp, tau0=tau0)
         ts.start_from_rest()
         return ts
 
@@ -475,7 +483,7 @@ class PlayEngine:
             self._end_run(run, t, completed=self.status != "stopping" or ts.tau >= run.item.t1)
             return
         elif run.end_ramp and "end" not in ts.holds and ts.sigma > 0:
-            if run.item.t1 - ts.tau <= 0.5 * ts.sigma * self.stop_time + ts.sigma * self.dt:
+            if run.item.t1 - ts.tau <= 0.5 * ts.sigma * self.ramp + ts.sigma * self.dt:
                 ts.hold("end")
         if self.status == "stopping" and ts.sigma == 0.0:
             self._end_run(run, t, completed=False)
