@@ -165,7 +165,7 @@ def test_identifies_the_mujoco_plant_better_than_table1():
     pytest.importorskip("mujoco")
     from falconlfd.mujoco_plant import MujocoFalcon
 
-    res = identify(MujocoFalcon(), duration=10.0, seed=1)
+    res = identify(MujocoFalcon(), duration=6.0, seed=1)
     assert res.heldout_rms < 0.6 * res.table1_heldout_rms
     # the MuJoCo input link's centre of mass is not at Table 1's 30 degrees: varphi is found
     assert abs(math.degrees(res.params.varphi) - 30.0) > 5.0
