@@ -247,3 +247,20 @@ def test_broken_journals(capsys, work, cut, junk, where):
     if code == 0:
         assert main(["show", str(d / "rec.h5")]) == 0
         capsys.readouterr()
+
+
+@settings(max_examples=10, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(opts=options({"--duration": (0.05, 0.6), "--reach-duration": (0.1, 0.4),
+                     "--wait-timeout": (2.0, 5.0)}),
+       fault=st.sampled_from([None, "drop@0.1", "stall@0.2,unstall@0.25", "unplug@9", "melt@0.1", "drop@-1"]))
+def test_record_with_generated_options(capsys, work, opts, fault):
+    d, _ = work
+    for p in d.iterdir():
+        p.unlink()
+    extra = ["--fault", fault] if fault else []
+    code = _check(capsys, ["record", "--device", "emulated", "-o", d / "d.h5", "--log", d / "l.h5",
+                           *_args(opts), *extra], d, ["d.h5", "l.h5"])
+    if code == 0:
+        assert main(["show", str(d / "d.h5")]) == 0 and main(["show", str(d / "l.h5")]) == 0
+        capsys.readouterr()
