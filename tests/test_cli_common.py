@@ -102,3 +102,12 @@ def test_atomic_write_errors_name_the_target_not_the_temporary_file(tmp_path):
     with pytest.raises(OSError, match=r"out\.h5: No space left") as info, atomic_path(target) as tmp:
         raise OSError(28, "No space left on device", str(tmp))
     assert ".tmp" not in str(info.value) and not list(tmp_path.iterdir())
+
+
+def test_atomic_write_errors_without_strerror_name_the_target(tmp_path):
+    from falconlfd._io import atomic_path
+
+    target = tmp_path / "out.h5"
+    with pytest.raises(OSError) as info, atomic_path(target) as tmp:
+        raise OSError(f"Unable to create file (unable to open file: name = '{tmp}', errno = 28)")
+    assert ".tmp" not in str(info.value) and str(target) in str(info.value)

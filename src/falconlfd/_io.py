@@ -41,8 +41,12 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
         try:
             yield tmp_path
         except OSError as exc:  # name the file the user asked for, not the temporary one
-            if tmp_path.name in str(exc):
-                raise OSError(exc.errno, f"{target}: {exc.strerror or exc}") from None
+            text = str(exc)
+            if tmp_path.name in text:
+                if exc.strerror:
+                    raise OSError(exc.errno, f"{target}: {exc.strerror}") from None
+                raise OSError(exc.errno, text.replace(str(tmp_path), str(target))
+                              .replace(tmp_path.name, target.name)) from None
             raise
         with open(tmp_path, "rb+") as fh:
             os.fsync(fh.fileno())
