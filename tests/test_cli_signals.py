@@ -109,3 +109,21 @@ def test_replay_interrupted_keeps_the_run_log(long_traj, tmp_path, capsys, sig, 
     assert log.n > 500 and log.meta["stop_reason"] == "interrupted"
     assert main(["show", str(out_log)]) == 0
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("sig, code, name", [(signal.SIGTERM, 143, "SIGTERM"),
+                                             (signal.SIGHUP, 129, "SIGHUP")])
+def test_a_signal_during_any_command_exits_with_its_code(tmp_path, capsys, monkeypatch, sig, code, name):
+    import os
+
+    import falconlfd.storage as st
+
+    def killed(*a, **k):
+        os.kill(os.getpid(), sig)  # the entry point's handler turns it into KeyboardInterrupt here
+        raise AssertionError("the signal did not interrupt")
+
+    monkeypatch.setattr(st, "load_demonstration", killed)
+    assert main(["fit", str(tmp_path / "d.h5"), "-o", str(tmp_path / "t.h5")]) == code
+    err = capsys.readouterr().err
+    assert f"interrupted ({name}); files are written whole or not at all" in err
+    assert not list(tmp_path.iterdir())

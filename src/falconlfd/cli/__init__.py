@@ -69,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
         code = code if isinstance(code, int) else (0 if code is None else 2)
         if code == 130 and last_signal["name"] in _SIGNAL_CODES:  # typer turns every interrupt into 130
             code = _SIGNAL_CODES[last_signal["name"]]
+        if code in (130, 143, 129) and not last_signal["reported"]:  # a command that did not say it
+            name = {143: "SIGTERM", 129: "SIGHUP"}.get(code, "Ctrl-C")
+            typer.echo(f"interrupted ({name}); files are written whole or not at all", err=True)
         return code
     except (FalconError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -215,14 +215,16 @@ def signal_exit_code(exc: BaseException) -> int:
 
 
 def signal_name(exc: BaseException) -> str:
-    """``"Ctrl-C"``, ``"SIGTERM"`` or ``"SIGHUP"``: what interrupted, for a message."""
+    """``"Ctrl-C"``, ``"SIGTERM"`` or ``"SIGHUP"``: what interrupted, for a message. A command
+    that calls it has said what the interruption kept; the entry point then adds nothing."""
     code = signal_exit_code(exc)
+    last_signal["reported"] = "yes"
     return {143: "SIGTERM", 129: "SIGHUP"}.get(code, "Ctrl-C")
 
 
 #: The last signal :func:`handle_signals` turned into ``KeyboardInterrupt`` (its name), so the
 #: entry point can give 143 or 129 where typer only says 130.
-last_signal: dict[str, str | None] = {"name": None}
+last_signal: dict[str, str | None] = {"name": None, "reported": None}
 
 
 @contextlib.contextmanager
@@ -231,6 +233,7 @@ def handle_signals() -> Iterator[None]:
     (main thread only), so they take the same clean exit path as Ctrl-C."""
     installed = {}
     last_signal["name"] = None
+    last_signal["reported"] = None
     if threading.current_thread() is threading.main_thread():
         def interrupt(signum, frame):
             name = signal.Signals(signum).name
