@@ -37,13 +37,13 @@ SHOTS = os.environ.get("FALCONLFD_SCREENSHOTS")
 T = 30_000  # ms: the longest wait for a state (a loaded machine is slow, never wrong)
 
 
-def shot(page, name: str) -> None:
+def shot(page, name: str, full_page: bool = False) -> None:
     if SHOTS:
         d = pathlib.Path(SHOTS)
         d.mkdir(parents=True, exist_ok=True)
         page.evaluate("window.scrollTo(0, 0); document.getElementById('toast').hidden = true")
         page.wait_for_timeout(150)
-        page.screenshot(path=str(d / f"{name}.png"), full_page=False)
+        page.screenshot(path=str(d / f"{name}.png"), full_page=full_page)
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +152,7 @@ def test_teach_check_save_and_play_on_the_emulated_falcon(browser, server, stati
     assert "SPARC" in page.inner_text("#numbers")
     codes = page.eval_on_selector_all("#warnings li[data-code]", "els => els.map(e => e.dataset.code)")
     assert set(codes) <= {"gap"}  # a busy machine may stall the recording for a moment; nothing else
-    shot(page, "teach-check")
+    shot(page, "teach-check", full_page=True)
     draft = station.drafts[page.input_value("#draft")]
     assert draft.word == "very smooth"
     # preview at reduced speed: runs to its end on the robot

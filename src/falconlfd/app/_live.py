@@ -23,6 +23,8 @@ FRAME_HZ = 40.0
 TRACE_EVERY = 10
 #: Most points of history sent to a page that (re)connects.
 HISTORY_POINTS = 3000
+#: Window (cycles) of the loop's rate shown.
+RATE_WINDOW = 1000
 #: Window (cycles) of the payload estimate's mean and spread.
 ESTIMATE_WINDOW = 500
 
@@ -142,7 +144,10 @@ class LogReader:
         self.cycles = n
         k = n - 1
         grams, sd = grams_estimate(log, n, self.nominal_mass)
+        k0 = max(0, n - RATE_WINDOW)
+        span = float(log.wall[n - 1] - log.wall[k0]) if n - 1 > k0 else math.nan
         out["loop"] = {"cycles": n, "overruns": self.overruns,
+                       "rate_hz": round((n - 1 - k0) / span, 1) if span > 0 else None,
                        "period_ms_mean": round(float(per.mean()) * 1e3, 4) if per.size else None,
                        "period_ms_max": round(float(per.max()) * 1e3, 4) if per.size else None,
                        "realtime": bool(log.realtime)}

@@ -67,13 +67,14 @@ class AppServer:
 
     def serve_forever(self) -> None:
         """Serve until Ctrl-C or SIGTERM; then stop what runs (zero torque) and close."""
-        warm_up()
-        self._switch()
         try:
+            warm_up()
+            self._switch()
             self.server.run(sockets=[self.socket])
         finally:
             self.station.close()
-            sys.setswitchinterval(self._old_switch)
+            if self._old_switch is not None:
+                sys.setswitchinterval(self._old_switch)
 
     def start(self) -> AppServer:
         """Serve in a background thread; returns once the server accepts connections."""

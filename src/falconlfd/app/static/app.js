@@ -151,8 +151,10 @@ function onFrame(f) {
   $("grams").textContent = now.grams == null ? "–" : `${Math.round(now.grams)} ± ${Math.round(now.grams_sd)} g`;
   if (S.state && S.state.mode === "play") $("play-grams").textContent = now.grams == null ? "–" : `${Math.round(now.grams)} ± ${Math.round(now.grams_sd)} g`;
   const L = f.loop || {};
-  $("loop").textContent = L.period_ms_mean == null ? "–" :
-    `${(1000 / L.period_ms_mean).toFixed(0)} Hz · max ${L.period_ms_max.toFixed(2)} ms · overruns ${L.overruns}`;
+  if (L.rate_hz != null) {
+    $("loop").textContent = `${L.rate_hz.toFixed(0)} Hz` +
+      (L.period_ms_max == null ? "" : ` · max ${L.period_ms_max.toFixed(2)} ms`) + ` · overruns ${L.overruns}`;
+  }
   if (f.play) onPlayFrame(f.play);
 }
 function fpsTick() {
