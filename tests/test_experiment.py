@@ -143,15 +143,14 @@ def test_no_quantize_changes_what_the_controllers_read(tmp_path):
     base = dict(seed=1, controllers=("computed_torque",), reach_duration=1.0, toy_removed=None,
                 toy_added=0.5)
     q = run_experiment(Scenario(**base), None, figures=False)
-    exact = run_experiment(Scenario(**base, sim=SimConfig(quantize=False, exact_angles=True)), None,
-                           figures=False)
+    exact = run_experiment(Scenario(**base, sim=SimConfig(quantize=False)), None, figures=False)
     mq = q.runs["computed_torque"].metrics["rms_position_error_measured_m"]
     me = exact.runs["computed_torque"].metrics["rms_position_error_measured_m"]
     assert mq != me
     assert main(["experiment", "paper", "--out", str(tmp_path), "--no-plots", "--no-quantize",
                  "--controllers", "pd", "--seed", "1"]) == 0
     s = json.loads((tmp_path / "metrics.json").read_text())["scenario"]["sim"]
-    assert s["quantize"] is False and s["exact_angles"] is True
+    assert s["quantize"] is False
 
 
 def test_time_at_bounds():

@@ -149,8 +149,9 @@ class SimConfig:
     params : DynamicParameters
         The plant's *true* dynamic parameters (default Table 1).
     quantize : bool
-        Round encoder readings to integer ticks (False: ticks are still integers in the
-        reading, but see ``exact_angles``).
+        The controller reads the encoders' integer ticks (True, as on the Falcon). False:
+        the reading also carries the exact joint angles (as ``exact_angles`` does), which a
+        controller uses instead of the ticks; ``Reading.ticks`` stays integer either way.
     integer_torque : bool
         Round commanded torques to integers and clamp them at ``torque_limit``.
     torque_limit : float
@@ -507,6 +508,6 @@ class FalconSimulator(PlantBase):
         truth = {"x": st[0:3], "v": st[3:6], "q": st[6:9], "qd": st[9:12],
                  "payload": float(self.payload(t)), "tau": self._tau.copy()}
         return Reading(t=t, ticks=(round(st[12]), round(st[13]), round(st[14])), buttons=0, homed=True,
-                       q=(st[6], st[7], st[8]) if cfg.exact_angles else None,
+                       q=(st[6], st[7], st[8]) if cfg.exact_angles or not cfg.quantize else None,
                        qd=(st[9], st[10], st[11]) if cfg.rate_sensor else None,
                        truth=truth)

@@ -71,9 +71,7 @@ def paper(
         raise typer.BadParameter(f"expected 'consistent' or 'paper', got {law!r}", param_hint="--law")
     if friction not in ("stick", "smooth", "none"):
         raise typer.BadParameter(f"expected stick, smooth or none, got {friction!r}", param_hint="--friction")
-    # the simulator always reports integer ticks; without quantisation the controllers get the
-    # exact angles beside them (SimConfig.quantize alone changes nothing)
-    sim = SimConfig(quantize=quantize, exact_angles=not quantize, friction=friction, noise_ticks=noise_ticks,
+    sim = SimConfig(quantize=quantize, friction=friction, noise_ticks=noise_ticks,
                     latency=latency, mismatch=mismatch, integer_torque=integer_torque)
     from ..profile import find_profile, load_profile
 
