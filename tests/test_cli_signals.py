@@ -3,7 +3,11 @@ real `falconlfd` process: the partial run log and the demonstration so far stay 
 the CLI, the message says what was kept, the exit code follows the shell (130, 143, 129).
 
 The signal is sent once the process's status line shows the run under way; whenever it
-lands, the assertions hold (nothing here depends on the machine's speed)."""
+lands, the assertions hold (nothing here depends on the machine's speed). The real-time
+replay runs with the safety layer's watchdog raised from 5 ms to 60 s in the child: on a
+loaded machine a 5 ms gap between two cycles is common, and the watchdog stopped the run
+(exit 3) before the signal or between the status line and the signal. The watchdog has
+its own tests on a fake clock (tests/test_safety.py); the signal path is what is tested here."""
 
 from __future__ import annotations
 
@@ -21,11 +25,22 @@ from falconlfd.loop import RunLog
 from falconlfd.storage import journal_path_for, load_demonstration, save_trajectory
 
 _CLI = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+# the same with the safety layer's default watchdog at 60 s (the replay command keeps the default)
+_CLI_SLOW_WATCHDOG = (
+    "import dataclasses, sys\n"
+    "import falconlfd.safety as s\n"
+    "@dataclasses.dataclass(frozen=True)\n"
+    "class Limits(s.SafetyLimits):\n"
+    "    watchdog: float | None = 60.0\n"
+    "s.SafetyLimits = Limits\n"
+    "from falconlfd.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
 
 
-def _run_and_signal(argv, sig, updates: int, timeout: float = 120.0):
+def _run_and_signal(argv, sig, updates: int, timeout: float = 120.0, code: str = _CLI):
     """Start the CLI, wait for ``updates`` status-line updates, send ``sig``; (code, stdout, stderr)."""
-    p = subprocess.Popen([sys.executable, "-c", _CLI, *map(str, argv), "--status"], stdout=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, "-c", code, *map(str, argv), "--status"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE)
     err = bytearray()
     seen = threading.Event()
@@ -48,10 +63,8 @@ def _run_and_signal(argv, sig, updates: int, timeout: float = 120.0):
             if p.poll() is not None or waited > timeout:
                 break
         if not seen.is_set():
-            p.wait(5)
+            p.wait(timeout)
             text = bytes(err).decode(errors="replace")
-            if p.returncode == 3:  # a real-time run stopped by the safety layer first: machine load
-                pytest.skip(f"the run stopped by itself before the signal: {text[-200:]}")
             raise AssertionError(f"no status line (exit {p.returncode}): {text}")
         p.send_signal(sig)
         out = p.stdout.read()
@@ -101,12 +114,14 @@ def test_record_interrupted_keeps_the_demonstration_and_the_run_log(tmp_path, ca
 ])
 def test_replay_interrupted_keeps_the_run_log(long_traj, tmp_path, capsys, sig, code, name, device):
     out_log = tmp_path / "r.h5"
-    got, out, err = _run_and_signal(["replay", long_traj, "-o", out_log, *device], sig, updates=10)
+    realtime = "--realtime" in device
+    got, out, err = _run_and_signal(["replay", long_traj, "-o", out_log, *device], sig, updates=10,
+                                    code=_CLI_SLOW_WATCHDOG if realtime else _CLI)
     assert got == code, err
     assert f"interrupted ({name}): the run log so far (" in err and str(out_log) in err
     assert "Traceback" not in err
     log = RunLog.load(out_log)
-    assert log.n > 500 and log.meta["stop_reason"] == "interrupted"
+    assert log.n > 500 and log.meta["stop_reason"] == "interrupted" and log.realtime == realtime
     assert main(["show", str(out_log)]) == 0
     capsys.readouterr()
 
