@@ -238,29 +238,38 @@ def test_segments_played_one_by_one_end_at_rest(traj, tmp_path):
     assert np.linalg.norm(runs["xd_d"][first][-1]) < 1e-4  # m/s: at rest (the ramp lands on the end)
 
 
-def test_session_log_survives_a_crash(traj, tmp_path):
+def test_session_log_survives_a_crash(tmp_path):
+    # the child crashes (os._exit) right after the first flush that holds more than 300 rows of
+    # the running replay: no sleep guessing when the pump thread flushes (it used to sleep 0.6 s
+    # and hope a flush came, and that the 1 s task had not ended meanwhile on a loaded machine)
     path = tmp_path / "traj.h5"
-    save_trajectory(traj, path)
+    save_trajectory(minimum_jerk_trajectory(P0, P1, 4.0, rate=1000.0), path)
     code = textwrap.dedent(f"""
-        import os, time
-        from falconlfd.play import Item, PlaySession
+        import os
+        from falconlfd.play import Item, PlaySession, sessionlog
         from falconlfd.storage import load_trajectory
         from falconlfd.play.inputs import ScriptInput
         import pathlib
+        flush, task_ended = sessionlog.SessionLog.flush, sessionlog.SessionLog.task_ended
+        def crash_after_flush(self):
+            flush(self)
+            if self.rows > 300:
+                os._exit(8 if getattr(self, "ended", False) else 9)
+        def note_end(self, *args):
+            self.ended = True
+            task_ended(self, *args)
+        sessionlog.SessionLog.flush, sessionlog.SessionLog.task_ended = crash_after_flush, note_end
         p = pathlib.Path({str(tmp_path)!r}) / "ev.csv"
         p.write_text("0.2,1,press\\n0.3,1,release\\n")
         s = PlaySession(items=[Item.whole("reach", load_trajectory({str(path)!r}))], device="sim",
                         realtime=True, mode="timed", inputs=[ScriptInput(p)],
                         log_dir={str(tmp_path / "log")!r})
-        sub = s.subscribe()
         s.start()
-        for m in sub:
-            if m["type"] == "state" and m.get("progress") and m["progress"] > 0.3:
-                time.sleep(0.6)  # the log is flushed every 0.25 s
-                os._exit(9)
+        s.wait(300)
+        os._exit(7)  # the session ended with no flush of 300 rows
     """)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 9, r.stderr
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 9, r.stderr  # 8: the 4 s task ended before a flush of 300 rows
     s = summarize(tmp_path / "log" / "session.h5")
     assert not s["complete"]
     assert s["events"] == 2 and s["events_accepted"] == 2
