@@ -337,7 +337,11 @@ def test_script_errors_name_the_line(tmp_path):
             ScriptInput(p)
 
 
-def test_api_actions_from_another_thread(traj, back, tmp_path):
+def test_api_actions_from_another_thread(traj, tmp_path):
+    # in real time the actions race the motion: 'back' lasts 20 s (it is stopped long before),
+    # so a reader thread starved on a loaded machine still acts while it moves (with the 1 s
+    # 'back', a reply later than the motion found the task ended: a 'start: reach' instead)
+    back = minimum_jerk_trajectory(P1, P0, 20.0, rate=1000.0)
     items = [Item.whole("reach", traj), Item.whole("back", back)]
     s = PlaySession(items=items, device="sim", realtime=True, mode="timed", inputs=[])
     sub = s.subscribe(10_000)
