@@ -168,7 +168,10 @@ def test_params_vector_has_one_documented_order():
     for name, index in zip(dyn.PARAMETER_NAMES, (K.P_CM, K.P_CI, K.P_CS, K.P_CD, K.P_M), strict=True):
         assert vec[index] == getattr(P, name)
     assert vec[K.P_G] == 9.8 and vec[K.P_VARPHI] == P.varphi
-    np.testing.assert_allclose(vec[K.P_SINPHI:K.P_SINPHI + 3], np.sin(P.phi), rtol=0, atol=0)
+    # sin(phi_i) in arm order; to the last bits only within rounding: the vector is math.sin's and
+    # numpy's vectorised sin (SIMD, per CPU: AVX2, AVX-512) may differ from it by an ulp
+    np.testing.assert_allclose(vec[K.P_SINPHI:K.P_SINPHI + 3], np.sin(P.phi), rtol=4 * np.finfo(float).eps,
+                               atol=0)
     # the kernel model with c_s and c_d swapped in the parameters must differ (friction, damping)
     p, v = np.array([0.01, 0.0, 0.11]), np.array([0.05, -0.1, 0.02])
     a = dyn.cartesian_model(p, v, P)
