@@ -258,11 +258,15 @@ def test_recorder_journal_keeps_flushed_samples(tmp_path, demo_traj):
 
 
 def test_recorder_survives_a_hard_crash(tmp_path):
+    # flushes every 50 samples only: with the default 50 ms flush too, a pause of 50 ms between
+    # two appends (a loaded machine) flushed off the 50-sample grid, and the crash after sample
+    # 1000 then lost the samples since the last flush (987 of 1000 recovered)
     target = tmp_path / "crash.h5"
     code = textwrap.dedent(f"""
         import os
         from falconlfd.storage import DemonstrationRecorder
-        rec = DemonstrationRecorder({str(target)!r}, {{"device": "crash test"}})
+        rec = DemonstrationRecorder({str(target)!r}, {{"device": "crash test"}}, flush_samples=50,
+                                    flush_interval=3600)
         for i in range(1000):
             rec.append(i * 1e-3, (10 + i // 10, -5, 3), 0)
         os._exit(1)   # no close, no cleanup, no atexit: as if killed
