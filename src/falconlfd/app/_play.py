@@ -247,12 +247,12 @@ class PlayActivity(Activity):
                 self.log = log
             out = self.reader.frame()
         snap = self.snapshot
-        if out is None:
-            x = snap.get("x_mm")
+        if out is None:  # between tasks the robot holds: its position, no trace point (the
+            x = snap.get("x_mm")  # published state's clock is not the task logs' wall clock)
             if x is None:
                 return None
-            out = {"t": [float(snap.get("t", 0.0))], "x": [x], "phase": [-1],
-                   "loop": None, "now": self._now_from_snapshot(snap)}
+            out = {"t": [], "x": [], "phase": [], "point": x, "loop": None,
+                   "now": self._now_from_snapshot(snap)}
         elif out.get("now") and out["now"].get("grams") is None:
             out["now"].update(self._now_from_snapshot(snap))
         out["play"] = {"state": self.state_name(), "item": snap.get("item"), "progress": snap.get("progress"),

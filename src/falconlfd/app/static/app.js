@@ -146,7 +146,8 @@ function onFrame(f) {
   S.frames.push(performance.now());
   addPoints(f, false);
   const now = f.now || {};
-  const last = f.x.length ? f.x[f.x.length - 1] : null;
+  if (f.point) { view.point = f.point; view.dirty = true; }
+  const last = f.x.length ? f.x[f.x.length - 1] : f.point || null;
   if (last) $("pos").textContent = `${last[0].toFixed(1)}, ${last[1].toFixed(1)}, ${last[2].toFixed(1)} mm`;
   $("grams").textContent = now.grams == null ? "–" : `${Math.round(now.grams)} ± ${Math.round(now.grams_sd)} g`;
   if (S.state && S.state.mode === "play") $("play-grams").textContent = now.grams == null ? "–" : `${Math.round(now.grams)} ± ${Math.round(now.grams_sd)} g`;
