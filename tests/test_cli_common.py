@@ -111,3 +111,20 @@ def test_atomic_write_errors_without_strerror_name_the_target(tmp_path):
     with pytest.raises(OSError) as info, atomic_path(target) as tmp:
         raise OSError(f"Unable to create file (unable to open file: name = '{tmp}', errno = 28)")
     assert ".tmp" not in str(info.value) and str(target) in str(info.value)
+
+
+def test_every_stated_range_survives_the_help_renderer():
+    # rich takes "[word ...]" for a markup tag and drops it: a range must start with a number
+    import re
+
+    from falconlfd.cli import _command
+
+    def walk(cmd):
+        yield cmd
+        for sub in getattr(cmd, "commands", {}).values():
+            yield from walk(sub)
+
+    for cmd in walk(_command()):
+        for p in getattr(cmd, "params", []):
+            text = getattr(p, "help", None) or ""
+            assert not re.search(r"\[[A-Za-z]", text), (cmd.name, p.name, text)

@@ -150,15 +150,20 @@ def check_output_dir(name: str, path: str | os.PathLike[str] | None, *, force: b
         raise InputError(f"{name} {d} cannot be created: {anc} is not writable")
 
 
-def caps(lo: float | None, hi: float | None, unit: str = "") -> str:
-    """The range as help text: ``"[0.001 to 600 s]"``."""
+def caps(lo: float | None, hi: float | None, unit: str = "", *, lo_open: bool = False) -> str:
+    """The range as help text: ``"[0.001 to 600 s]"``, ``"(above 0, at most 1 s)"``.
+
+    A range that does not start with a number is put in parentheses: rich, which renders the
+    help, takes ``[word ...]`` for a markup tag and drops it."""
     u = f" {unit}" if unit else ""
+    if lo is not None and lo_open:
+        return f"(above {lo:g}{u}" + (f", at most {hi:g}{u})" if hi is not None else ")")
     if lo is not None and hi is not None:
         return f"[{lo:g} to {hi:g}{u}]"
     if lo is not None:
-        return f"[at least {lo:g}{u}]"
+        return f"(at least {lo:g}{u})"
     if hi is not None:
-        return f"[at most {hi:g}{u}]"
+        return f"(at most {hi:g}{u})"
     return ""
 
 

@@ -553,7 +553,7 @@ def replay(
         callback=bounded(0.01, TIME_CAP, "s"))] = 1.5,
     max_toy_grams: Annotated[float | None, typer.Option(
         help="Heaviest toy of the payload estimate's range (g); default: what --torque-limit holds "
-             "on this trajectory with a 30 % margin (docs/control.md) [above 0, at most 1000 g].",
+             "on this trajectory with a 30 % margin (docs/control.md) (above 0, at most 1000 g).",
         callback=bounded(0.0, 1000.0, "g", lo_open=True))] = None,
     force: Force = False,
 ) -> None:

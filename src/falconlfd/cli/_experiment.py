@@ -29,7 +29,7 @@ def paper(
                                              "pd.")]
     = "adaptive,computed_torque,pd",
     lambda_: Annotated[float | None, typer.Option("--lambda", help="Lambda of the sliding variable (1/s) "
-                                                  "[above 0, at most 1000 1/s].",
+                                                  "(above 0, at most 1000 1/s).",
                                                   callback=bounded(0.0, 1000.0, "1/s", lo_open=True))]
     = None,
     law: Annotated[str, typer.Option(help="Update law: consistent, or paper (eq. 15).")]
@@ -50,7 +50,7 @@ def paper(
     plots: Annotated[bool, typer.Option(help="Draw the four figures.")] = True,
     max_toy_grams: Annotated[float | None, typer.Option(
         help="Heaviest toy of the estimate's range (g); default: what the torque limit holds on the "
-             "trajectory with a margin (docs/control.md) [above 0, at most 1000 g].",
+             "trajectory with a margin (docs/control.md) (above 0, at most 1000 g).",
         callback=bounded(0.0, 1000.0, "g", lo_open=True))] = None,
     profile: Annotated[pathlib.Path | None, typer.Option(
         help="Device profile whose identified model the controllers use (default: the installed "

@@ -43,10 +43,11 @@ def fit(
         help="Start and end at rest (zero velocity and acceleration), as a replay does.")] = True,
     trim: Annotated[bool, typer.Option(help="Drop the idle stretches before and after the motion.")] = True,
     idle_threshold: Annotated[float, typer.Option(
-        help=f"Distance from the rest position (m) that counts as motion {caps(0, IDLE_CAP, 'm')}, "
-             "above 0.", callback=bounded(0.0, IDLE_CAP, "m", lo_open=True))] = 5e-4,
+        help=f"Distance from the rest position (m) that counts as motion "
+             f"{caps(0, IDLE_CAP, 'm', lo_open=True)}.", callback=bounded(0.0, IDLE_CAP, "m", lo_open=True))]
+    = 5e-4,
     max_gap: Annotated[float, typer.Option(
-        help=f"Longest gap between samples (s) to bridge {caps(0, MAX_GAP_CAP, 's')}, above 0.",
+        help=f"Longest gap between samples (s) to bridge {caps(0, MAX_GAP_CAP, 's', lo_open=True)}.",
         callback=bounded(0.0, MAX_GAP_CAP, "s", lo_open=True))] = 0.05,
     margin: Annotated[float, typer.Option(help=f"Rest (s) kept before and after the motion "
                                           f"{caps(0, MARGIN_CAP, 's')}.",
