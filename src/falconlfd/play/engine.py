@@ -55,8 +55,10 @@ __all__ = ["Item", "PlayEngine", "SessionClock", "STATUSES", "RAMP_MARGIN", "led
 
 #: Time (s) the stop's ramp leaves for the controller to bring the grip itself to rest: the
 #: time scale reaches zero ``RAMP_MARGIN`` before the stop time, so the robot (not only its
-#: reference) is at rest within it (measured lag of the tracking controller: up to 0.08 s
-#: on the simulator and the MuJoCo plant, benchmarks/bench_play.py).
+#: reference) is at rest within it. Measured (benchmarks/bench_play.py): at rest 0.26-0.29 s
+#: after a release at 110-185 mm/s on the simulator and the MuJoCo plant, but 0.32 s for a
+#: release at 180 mm/s on the simulator; a larger margin (0.12 s) made that case slower (a
+#: harder deceleration, a longer settling of the tracking error), not faster.
 RAMP_MARGIN = 0.1
 #: Engine statuses (what a mode and the app see); "starting" while the robot settles at the
 #: session's start (no task starts then).

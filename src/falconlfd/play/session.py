@@ -128,6 +128,34 @@ def load_items(library, names: list[str] | None = None, *, segments: bool = True
     return items
 
 
+class _GuardedLog:
+    """The session log for the pump: a write that fails (disk full, file gone) is kept in
+    ``failed`` instead of killing the pump; the pump then ends the session (motion stops)."""
+
+    def __init__(self, log) -> None:
+        self.log = log
+        self.failed: BaseException | None = None
+        self.path = log.path
+
+    @property
+    def rows(self) -> int:
+        return self.log.rows
+
+    def __getattr__(self, name):
+        fn = getattr(self.log, name)
+
+        def guarded(*args, **kw):
+            if self.failed is not None:
+                return 0
+            try:
+                return fn(*args, **kw)
+            except Exception as exc:  # kept and reported: the session ends because of it
+                self.failed = exc
+                return 0
+
+        return guarded
+
+
 class _Toy:
     """The simulated payload: the toy of the task that last started (model mass units)."""
 
@@ -413,7 +441,7 @@ class PlaySession:
 
     def _pump(self) -> None:
         eng = self.engine
-        log = self._log
+        log = None if self._log is None else _GuardedLog(self._log)
         last_state = 0.0
         last_flush = time.monotonic()
         active: dict[int, list] = {}  # task number -> [row index in /tasks, run log, rows written, row_start]
@@ -426,6 +454,10 @@ class PlaySession:
                 except Exception:
                     rec = None
                 now = time.monotonic()
+                if log is not None and log.failed is not None:  # the disk failed: stop playing
+                    self.error = self.error or log.failed
+                    eng.request_quit(f"the session log failed: {log.failed}")
+                    log = None
                 if rec is not None:
                     kind = rec[0]
                     if kind == "loop_done":
@@ -495,9 +527,9 @@ class PlaySession:
                 with contextlib.suppress(Exception):
                     log.events(pending)
             self._summary = self._make_summary(end_info)
-            if log is not None:
+            if self._log is not None:
                 with contextlib.suppress(Exception):
-                    log.close(self._summary)
+                    self._log.close(self._summary)
             if self.write_json and self.log_dir is not None:
                 from .._io import atomic_path
 
