@@ -316,6 +316,8 @@ def test_cli_play_and_show(library, tmp_path, capsys):
     (["--mode", "hop"], "--mode 'hop'"),
     (["--until", "soon"], "--until 'soon'"),
     (["--input", "evdev:No Such Switch Box"], "no input device named"),
+    (["--switch-filter", "2:wait=1"], "'wait' is not acceptance"),
+    (["--switch-filter", "x"], "expected SWITCH:NAME=SECONDS"),
 ])
 def test_cli_play_errors(library, args, message, capsys):
     base = ["play", str(library), "--no-realtime"]
@@ -323,6 +325,20 @@ def test_cli_play_errors(library, args, message, capsys):
         base += ["--input", "script:nope.csv"] if message != "no such script file" else []
     assert main(base + args) == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_per_switch_filters_are_used_and_logged(library, tmp_path, capsys):
+    ev = tmp_path / "ev.csv"
+    # switch 2 has a lock-out, switch 1 none: the same double hit counts on 1, not on 2
+    ev.write_text("0.2,2,press\n0.3,2,release\n0.4,2,press\n0.45,2,release\n"
+                  "3,1,press\n3.1,1,release\n")
+    log = tmp_path / "out"
+    assert main(["play", str(library), "back", "--no-realtime", "--input", f"script:{ev}", "--mode", "timed",
+                 "--switch-filter", "2:lockout=1.0", "--until", "6s", "--log", str(log),
+                 "--debounce", "0"]) == 0
+    s = summarize(log / "session.h5")
+    assert s["filter_reasons"]["lockout"] == 1
+    assert s["meta"]["filters"]["per_switch"]["2"]["lockout"] == 1.0
 
 
 def test_script_errors_name_the_line(tmp_path):

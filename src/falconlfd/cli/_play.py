@@ -39,6 +39,30 @@ def parse_until(text: str | None) -> tuple[int | None, float | None]:
     raise InputError(f"--until {text!r}: expected a number of tasks (e.g. 5) or a time (e.g. 30s, 10min)")
 
 
+def parse_switch_filters(entries: list[str] | None, default) -> dict:
+    """``["2:acceptance=0.4,lockout=1"]`` -> {2: FilterSettings} (unnamed times from ``default``)."""
+    from dataclasses import replace
+
+    out = {}
+    for e in entries or []:
+        sw, sep, rest = e.partition(":")
+        if not sep or not sw.strip().isdigit() or not 1 <= int(sw) <= 16:
+            raise InputError(f"--switch-filter {e!r}: expected SWITCH:NAME=SECONDS,..., e.g. "
+                             "2:acceptance=0.4,lockout=1")
+        values = {}
+        for part in rest.split(","):
+            name, eq, val = part.partition("=")
+            name = name.strip()
+            if name not in ("acceptance", "lockout", "debounce"):
+                raise InputError(f"--switch-filter {e!r}: {name!r} is not acceptance, lockout or debounce")
+            try:
+                values[name] = float(val)
+            except ValueError:
+                raise InputError(f"--switch-filter {e!r}: {val!r} is not a time in seconds") from None
+        out[int(sw)] = replace(default, **values)
+    return out
+
+
 def _status(msg: dict) -> str:
     parts = [f"t {msg.get('t', 0):7.1f} s", f"{msg.get('status', '?'):8s}"]
     if msg.get("item"):
@@ -80,6 +104,9 @@ def play(
                                             f"{caps(0, 0.5, 's')}.", callback=bounded(0, 0.5, "s"))] = 0.02,
     refractory: Annotated[float, typer.Option(help=f"BCI (LSL) events this soon after one are ignored (s) "
                                               f"{caps(0, 30, 's')}.", callback=bounded(0, 30, "s"))] = 1.5,
+    switch_filter: Annotated[list[str] | None, typer.Option(
+        help="Filter times of one switch, SWITCH:NAME=S,... (acceptance, lockout, debounce), e.g. "
+             "2:acceptance=0.4,lockout=1; repeat per switch.")] = None,
     stop_switch: Annotated[list[int] | None, typer.Option(help="Switch number that acts as the separate stop "
                                                           "(repeat for several).")] = None,
     stop_time: Annotated[float, typer.Option(help=f"Every stop and resume ramps within this time (s) "
@@ -139,9 +166,11 @@ def play(
     if device == "usb" and not yes:
         typer.confirm("The Falcon will move when the child's switch says so. Keep the area clear; the "
                       "stop switch, Esc or s stops it. Start?", abort=True)
+    default = FilterSettings(acceptance=acceptance, lockout=lockout, debounce=debounce)
+    per_switch = parse_switch_filters(switch_filter, default)
     session = PlaySession(
         lib, tasks or None, device=device, realtime=realtime, mode=mode, inputs=specs,
-        filters=FilterSettings(acceptance=acceptance, lockout=lockout, debounce=debounce),
+        filters=default, per_switch=per_switch,
         bci_filters=FilterSettings(refractory=refractory), stop_switches=set(stop_switch or []),
         stop_time=stop_time, until_tasks=until_tasks, until_time=until_time, log_dir=log, write_json=as_json,
         force=force, controller=controller, seed=seed, scan_interval=scan_interval, scan_rounds=scan_rounds,
