@@ -187,3 +187,30 @@ def test_cli(tmp_path, traj_file, capsys):
     assert main(["tasks", lib, "export", str(tmp_path / "s.zip")]) == 2
     assert main(["tasks", str(tmp_path / "missing"), "list"]) == 2
     assert main(["tasks", lib, "add", "x", str(traj_file), "--segment", "bad"]) == 2
+
+
+def test_a_crash_mid_add_loses_nothing_committed(tmp_path, traj_file):
+    import subprocess
+    import sys
+    import textwrap
+
+    path = tmp_path / "lib"
+    with TaskLibrary(path, create=True) as lib:
+        lib.add("kept", traj_file)
+    code = textwrap.dedent(f"""
+        import os
+        from falconlfd.library import TaskLibrary
+        lib = TaskLibrary({str(path)!r})
+        def crash(*a, **k):
+            os._exit(3)  # killed inside the transaction: after the INSERT, before the COMMIT
+        lib._history = crash
+        lib.add("lost", {str(traj_file)!r})
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3, r.stderr
+    with TaskLibrary(path) as lib:
+        assert lib.names() == ["kept"]
+        assert lib.get("kept").load_trajectory().duration > 0
+        problems = lib.check()
+        assert len(problems) == 1 and "belongs to no task" in problems[0]
+        lib.add("lost", traj_file)  # the name is free: nothing half-added
