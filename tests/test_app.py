@@ -32,7 +32,13 @@ from falconlfd.loop import RunLog
 REACH = ((0.005, -0.03, 0.11), (0.0, 0.03, 0.13))
 
 
-def _wait(pred, timeout=30.0, what="condition"):
+# generous limits (each wait returns as soon as its state is reached): a real-time activity on a
+# loaded machine, or with the plain-Python kernels (FALCONLFD_JIT=0), takes several times its
+# nominal time; 10 s and 30 s joins were within reach of that
+LONG = 300.0
+
+
+def _wait(pred, timeout=LONG, what="condition"):
     t0 = time.monotonic()
     while not pred():
         if time.monotonic() - t0 > timeout:
@@ -165,7 +171,7 @@ def _record(st, client="a", seconds=1.4):
     d = st.record(client)
     _wait(lambda: st.activity.reader is not None and st.activity.log.n > seconds * 1000, what="recording")
     assert st.stop()
-    assert st.activity.join(10)
+    assert st.activity.join(LONG)
     return d
 
 
@@ -178,7 +184,7 @@ def test_station_records_checks_previews_and_saves(station):
         station.preview(d.id, "b")
     station.choose(d.id, "very smooth", "a")
     station.preview(d.id, "a", rate=0.75)
-    assert station.activity.join(30)
+    assert station.activity.join(LONG)
     a = station.activity
     assert a.status == "done", a.message
     log = a.log
@@ -200,7 +206,7 @@ def test_station_stop_during_a_preview_ramps_to_rest(station):
     _wait(lambda: a.log is not None and a.log.n > a.log.start_index + 300 and a.log.start_index > 0,
           what="the preview's motion")
     station.stop()
-    assert a.join(10)
+    assert a.join(LONG)
     assert a.status == "stopped"
     log = a.log
     assert a.time_scale.sigma == 0.0 and "stop" in a.time_scale.holds
@@ -223,7 +229,7 @@ def test_station_refuses_teaching_in_play_mode_and_work_while_busy(station):
             station.check(d.id)
     finally:
         station.stop()
-        station.activity.join(10)
+        station.activity.join(LONG)
     with pytest.raises(StationError, match="no draft 'nope'"):
         station.check("nope")
     station.discard(d.id, "a")
@@ -327,13 +333,13 @@ def test_live_frames_reach_a_websocket_and_a_drop_loses_nothing(server, station)
                     frames += 1
                     assert m["x"] and m["loop"]["cycles"] > 0
         n_before = station.activity.log.n  # the page is gone; the recording goes on
-        await asyncio.to_thread(_wait, lambda: station.activity.log.n > n_before + 200, 60.0, "more rows")
+        await asyncio.to_thread(_wait, lambda: station.activity.log.n > n_before + 200, LONG, "more rows")
         assert station.activity.running
         async with websockets.connect(url) as ws:
             hello = json.loads(await ws.recv())
             assert hello["history"]["t"] and hello["state"]["activity"]["status"] == "running"
             await ws.send(json.dumps({"type": "stop"}))
-            await asyncio.to_thread(station.activity.join, 10)
+            await asyncio.to_thread(station.activity.join, LONG)
         return station.activity, n_before + 200
 
     a, rows = asyncio.run(go())

@@ -34,7 +34,7 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--d
         "--disable-sync", "--no-first-run", "--disable-dev-shm-usage"]
 REACH = ((0.005, -0.03, 0.11), (0.0, 0.03, 0.13))
 SHOTS = os.environ.get("FALCONLFD_SCREENSHOTS")
-T = 30_000  # ms: the longest wait for a state (a loaded machine is slow, never wrong)
+T = 120_000  # ms: the longest wait for a state (a loaded machine is slow, never wrong)
 
 
 def shot(page, name: str, full_page: bool = False) -> None:
@@ -71,7 +71,7 @@ def station(server):
         st.stop()
         if getattr(st.activity, "end", None):
             st.activity.end()
-        st.activity.join(20)
+        st.activity.join(T / 1000)
     st.mode = "teach"
     st.controller = None
     st._changed()
