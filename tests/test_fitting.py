@@ -165,8 +165,8 @@ def test_compiled_kernel_equals_plain_python():
         ok = fn(*prob.bands, prob.QtY, mu, True, G, RES, rss, tr, *(np.empty((198, 2)) for _ in range(3)))
         outs.append((ok, tr, G, RES, rss))
     assert outs[0][0] and outs[1][0]
-    for a, b in zip(outs[0][1:], outs[1][1:], strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-18)
+    for a, b in zip(outs[0][1:], outs[1][1:], strict=True):  # norm-wise: LLVM and CPython may round apart
+        assert np.linalg.norm(a - b) <= 1e-12 * np.linalg.norm(b)
     # a column at its own mu is the same as that column alone
     for c in range(2):
         rss1, tr1 = prob.solve(mu[c], [c])
