@@ -159,7 +159,7 @@ def test_concurrent_writers_and_a_reader(tmp_path, traj_file):
     with TaskLibrary(path) as reader:  # a play session reading while helpers edit
         seen = [len(reader.names()) for _ in range(20)]
     for p in procs:
-        p.join(60)
+        p.join(300)  # a spawned interpreter importing numpy and h5py on a loaded machine: generous
         assert p.exitcode == 0
     assert seen == sorted(seen)
     with TaskLibrary(path) as lib:
