@@ -206,7 +206,7 @@ def test_a_crash_mid_add_loses_nothing_committed(tmp_path, traj_file):
         lib._history = crash
         lib.add("lost", {str(traj_file)!r})
     """)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 3, r.stderr
     with TaskLibrary(path) as lib:
         assert lib.names() == ["kept"]

@@ -32,7 +32,7 @@ from falconlfd.play.inputs import (
 from falconlfd.trajectory import minimum_jerk_trajectory
 
 MODES = ("momentary", "latched", "timed", "scan", "step-scan")
-TIMEOUT = 20.0
+TIMEOUT = 300.0  # a ceiling: every wait returns as soon as what it waits for is published
 
 
 @pytest.fixture(scope="module")

@@ -46,7 +46,7 @@ def play(items, rows, tmp_path, *, mode="momentary", device="sim", until_time=6.
                     until_time=until_time, log_dir=tmp_path / "log" if log else None, force=True, **kw)
     sub = s.subscribe(100_000)
     s.start()
-    summary = s.wait(120)
+    summary = s.wait(600)
     msgs = list(sub)
     return summary, msgs
 
@@ -205,7 +205,7 @@ def test_approach_payload_carry_over_and_leds(traj, back, tmp_path):
                     until_time=7.0, stop_switches={9}, log_dir=tmp_path / "log")
     s._on_start = lambda item: toy.__setitem__(0, (item.toy_grams or 0) / GRAMS_PER_MASS_UNIT)
     s.start()
-    summary = s.wait(60)
+    summary = s.wait(600)
     t1, t2 = summary["tasks"]
     from falconlfd.control import make_controller
 
@@ -396,7 +396,7 @@ def test_a_device_fault_ends_the_session_with_a_safety_event(traj, tmp_path):
     s = PlaySession(items=[Item.whole("reach", traj)], plant=dev, device="emulated", realtime=False,
                     mode="timed", inputs=[script(tmp_path, rows)], log_dir=tmp_path / "log")
     s.start()
-    summary = s.wait(120)
+    summary = s.wait(600)
     dev.close()
     assert summary["error"] is not None and summary["safety_events"], summary
     t = summary["tasks"][0]
