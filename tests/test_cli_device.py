@@ -258,12 +258,21 @@ def test_replay_output_directory_is_checked_before_the_device_moves(recorded, ca
 def test_usb_replay_stops_its_heartbeat_thread(tmp_path, capsys, monkeypatch):
     # the loop made a SafePlant per run and nobody closed it: its heartbeat thread polled on
     # forever (one more per run in a long-lived process)
+    import dataclasses
     import threading
 
+    import falconlfd.safety as safety
     from falconlfd.device import emulated_falcon
     from falconlfd.storage import save_trajectory
     from falconlfd.trajectory import minimum_jerk_trajectory
 
+    @dataclasses.dataclass(frozen=True)
+    class Limits(safety.SafetyLimits):  # the replay's own limits with a 60 s watchdog (heartbeat 120 s)
+        watchdog: float | None = 60.0
+
+    # on a loaded machine the 5 ms watchdog could stop the run (exit 3, then accepted), so the
+    # test took one exit path or the other by the machine's load; now the run completes (exit 0)
+    monkeypatch.setattr(safety, "SafetyLimits", Limits)
     monkeypatch.setattr(device_pkg, "open_falcon",
                         lambda serial, **kw: emulated_falcon(realtime=True, homed=True, seed=0))
     save_trajectory(minimum_jerk_trajectory((0.0, 0.0, 0.11), (0.0, 0.0, 0.11), 0.05, rate=1000.0),
@@ -271,7 +280,7 @@ def test_usb_replay_stops_its_heartbeat_thread(tmp_path, capsys, monkeypatch):
     before = set(threading.enumerate())
     code, _, err = run(capsys, "replay", str(tmp_path / "t.h5"), "--device", "usb", "--yes",
                        "--approach", "0", "--settle", "0", "-o", str(tmp_path / "run.h5"))
-    assert code in (0, 3), err  # 3: a loaded machine may miss the 5 ms watchdog; not the point here
+    assert code == 0, err
     new = set(threading.enumerate()) - before
     left = [t for t in new if t.name == "falconlfd-heartbeat" and t.is_alive()]
     assert not left
