@@ -189,8 +189,11 @@ def test_a_session_from_each_input_in_each_mode(kind, mode, device, items, tmp_p
         # LSL events come from a BCI: a refractory time applies; keep it short here
         from falconlfd.play import FilterSettings
 
+        # scan: the press must come while the scan runs; it stops after scan_rounds rounds of
+        # 0.3 s (3 by default: 0.9 s after the highlight the test waits for, in reach of a loaded
+        # machine's latency from the published highlight to the press reaching the loop)
         s = PlaySession(items=items, device=device, realtime=True, mode=mode, inputs=[inp], until_tasks=1,
-                        scan_interval=0.3, bci_filters=FilterSettings(refractory=0.05))
+                        scan_interval=0.3, scan_rounds=1000, bci_filters=FilterSettings(refractory=0.05))
         sub = s.subscribe(100_000)
         s.start()
         seen = wait_for(sub, lambda m: m["type"] == "state" and m["status"] == "ready", "ready")
