@@ -318,6 +318,9 @@ def test_cli_play_and_show(library, tmp_path, capsys):
     (["--input", "evdev:No Such Switch Box"], "no input device named"),
     (["--switch-filter", "2:wait=1"], "'wait' is not acceptance"),
     (["--switch-filter", "x"], "expected SWITCH:NAME=SECONDS"),
+    (["--controller", "gravity"], "--controller 'gravity': choose one of adaptive, computed_torque, pd"),
+    (["--stop-switch", "0"], "--stop-switch"),
+    (["--stop-switch", "17"], "--stop-switch"),
 ])
 def test_cli_play_errors(library, args, message, capsys):
     base = ["play", str(library), "--no-realtime"]

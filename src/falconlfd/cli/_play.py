@@ -23,6 +23,10 @@ from ._common import bounded, caps, check_output_dir, handle_signals
 _STOPPED = 3
 
 
+#: the controllers a play session can follow a task with (``gravity`` only holds the grip)
+PLAY_CONTROLLERS = ("adaptive", "computed_torque", "pd")
+
+
 def parse_until(text: str | None) -> tuple[int | None, float | None]:
     """``"5"`` -> 5 tasks; ``"30s"``, ``"2m"``, ``"1.5min"`` -> a session time in seconds."""
     if text is None:
@@ -108,7 +112,7 @@ def play(
         help="Filter times of one switch, SWITCH:NAME=S,... (acceptance, lockout, debounce), e.g. "
              "2:acceptance=0.4,lockout=1; repeat per switch.")] = None,
     stop_switch: Annotated[list[int] | None, typer.Option(help="Switch number that acts as the separate stop "
-                                                          "(repeat for several).")] = None,
+                                                          "(repeat for several).", min=1, max=16)] = None,
     stop_time: Annotated[float, typer.Option(help=f"Every stop and resume ramps within this time (s) "
                                              f"{caps(0.05, 2, 's')}.", callback=bounded(0.05, 2, "s"))] = 0.3,
     scan_interval: Annotated[float, typer.Option(help=f"scan: seconds per item {caps(0.2, 30, 's')}.",
@@ -144,6 +148,8 @@ def play(
         raise InputError(f"--device {device!r}: choose one of {', '.join(DEVICES)}")
     if mode not in MODES:
         raise InputError(f"--mode {mode!r}: choose one of {', '.join(MODES)}")
+    if controller not in PLAY_CONTROLLERS:
+        raise InputError(f"--controller {controller!r}: choose one of {', '.join(PLAY_CONTROLLERS)}")
     if as_json and log is None:
         raise InputError("--json writes summary.json into the --log directory: give --log DIR")
     until_tasks, until_time = parse_until(until)
