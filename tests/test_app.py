@@ -312,6 +312,9 @@ def test_api_errors_are_clear(server):
     assert r.status_code == 404 and "no draft 'none'" in r.json()["detail"]
     r = httpx.post(base + "/api/teach/record", json={"trigger": "soon"}, headers=h)
     assert r.status_code == 409 and "trigger must be" in r.json()["detail"]
+    r = httpx.get(base + "/docs", headers=h)  # the OpenAPI page, its assets served here (no CDN)
+    assert r.status_code == 200 and "/docs-assets/swagger-ui-bundle.js" in r.text and "cdn" not in r.text
+    assert httpx.get(base + "/docs-assets/swagger-ui-bundle.js", headers=h).status_code == 200
     r = httpx.get(base + "/openapi.json", headers=h)
     paths = r.json()["paths"]
     assert "/api/teach/record" in paths and "/api/stop" in paths and "/api/drafts/{did}/save" in paths

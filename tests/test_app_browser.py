@@ -41,7 +41,8 @@ def shot(page, name: str, full_page: bool = False) -> None:
     if SHOTS:
         d = pathlib.Path(SHOTS)
         d.mkdir(parents=True, exist_ok=True)
-        page.evaluate("window.scrollTo(0, 0); document.getElementById('toast').hidden = true")
+        page.evaluate("window.scrollTo(0, 0); const t = document.getElementById('toast'); "
+                      "if (t) t.hidden = true")
         page.wait_for_timeout(150)
         page.screenshot(path=str(d / f"{name}.png"), full_page=full_page)
 
@@ -314,4 +315,17 @@ def test_a_tablet_sized_viewport(browser, server, station):
     page.wait_for_timeout(100)
     stop = page.locator("#stop").bounding_box()
     assert 0 <= stop["y"] <= 1180  # the stop button stays on screen
+    page.context.close()
+
+
+def test_the_api_page_is_served_by_the_package(browser, server, station):
+    """/docs (Swagger UI from the swagger-ui-bundle package, no CDN) lists the endpoints."""
+    page = open_page(browser, server)
+    requests = []
+    page.on("request", lambda r: requests.append(r.url))
+    page.goto(f"http://127.0.0.1:{server.port}/docs")
+    page.wait_for_selector(".swagger-ui .opblock")
+    assert page.locator(".opblock").count() >= 15
+    assert all(u.startswith(f"http://127.0.0.1:{server.port}/") or u.startswith("data:") for u in requests)
+    shot(page, "api-docs")
     page.context.close()

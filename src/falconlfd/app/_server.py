@@ -123,6 +123,26 @@ def _below_the_loop(state) -> None:
         state.server_fifo_error = f"{type(exc).__name__}: {exc}"
 
 
+def _offline_docs(api) -> None:
+    """The OpenAPI page at ``/docs`` with Swagger UI's files served from the
+    ``fastapi-offline`` package (FastAPI's default page loads them from a CDN)."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+
+    try:
+        import fastapi_offline
+    except ImportError:  # the schema stays at /openapi.json
+        return
+    assets = pathlib.Path(fastapi_offline.__file__).parent / "static"
+    api.mount("/docs-assets", StaticFiles(directory=assets), name="docs-assets")
+
+    @api.get("/docs", include_in_schema=False)
+    def docs():
+        return get_swagger_ui_html(openapi_url="/openapi.json", title="falconlfd app: API",
+                                   swagger_js_url="/docs-assets/swagger-ui-bundle.js",
+                                   swagger_css_url="/docs-assets/swagger-ui.css",
+                                   swagger_favicon_url="/docs-assets/favicon.png")
+
+
 class Hub:
     """Sends frames, state changes and events to every connected page."""
 
@@ -217,8 +237,9 @@ def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...
                               "needs the token (query `token`, the cookie set by the first visit, or "
                               "`Authorization: token ...`). WebSocket `/api/live` streams the live view; "
                               "see the module docstring of `falconlfd.app._server`.",
-                  lifespan=lifespan)
+                  lifespan=lifespan, docs_url=None, redoc_url=None)
     api.state.hub = hub
+    _offline_docs(api)
     api.state.station = station
 
     # ---- errors ---------------------------------------------------------------------------
