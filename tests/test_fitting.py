@@ -552,8 +552,12 @@ def test_plain_python_fallback_gives_the_same_fit(tmp_path):
         runs[jit] = json.loads(r.stdout)
     assert runs["0"]["jit"] is False
     np.testing.assert_allclose(runs["0"]["lam"], runs["1"]["lam"], rtol=1e-6)
-    np.testing.assert_allclose(runs["0"]["x"], runs["1"]["x"], atol=1e-12)
-    np.testing.assert_allclose(runs["0"]["qdd"], runs["1"]["qdd"], rtol=1e-6, atol=1e-9)
+    # norm-wise: the kernels round apart (measured here: x by 1.3e-13 m at most, against the old
+    # element-wise atol of 1e-12; qdd by 1.9e-9 rad/s^2, beyond atol 1e-9: it passed by the rtol of
+    # its large elements), relative 4.7e-13 and 5.4e-11 of the norms; another CPU or numba rounds otherwise
+    for key, rel in (("x", 1e-10), ("qdd", 1e-8)):
+        a, b = np.asarray(runs["0"][key]), np.asarray(runs["1"][key])
+        assert np.linalg.norm(a - b) <= rel * np.linalg.norm(b), key
 
 
 # ------------------------------------------------------------------ smooth by default
