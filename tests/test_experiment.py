@@ -60,6 +60,18 @@ def test_targets_in_the_realistic_simulator(paper_run):
     assert max(a["mass_error_end_of_phase"]) < 0.07
 
 
+def test_paper_replay_does_not_shake():
+    # regression: a 20 Hz low-pass on the error rate inside the torque (05514e7) made the replay
+    # oscillate about +-25 mm/s: RMS velocity error 13.8 mm/s (adaptive) and 10.9 mm/s (computed
+    # torque) on seed 0, against 6.2 and 4.7 before. Virtual time: deterministic.
+    r = run_experiment(Scenario(seed=0, controllers=("adaptive", "computed_torque")), None, figures=False)
+    a, ct = r.runs["adaptive"].metrics, r.runs["computed_torque"].metrics
+    assert a["rms_velocity_error_m_s"] < 8e-3  # measured 6.6 mm/s
+    assert ct["rms_velocity_error_m_s"] < 6e-3  # measured 4.7 mm/s
+    assert a["rms_position_error_m"] < 0.3e-3 and a["max_position_error_m"] < 2e-3
+    assert a["rms_torque_step_counts"] < 20.0  # measured 10; a shaking torque is larger
+
+
 def test_same_seed_same_metrics_file(tmp_path, paper_run):
     out = paper_run[0]
     assert main(["experiment", "paper", "--out", str(tmp_path), "--seed", "3", "--no-plots"]) == 0

@@ -34,7 +34,7 @@ import numpy as np
 from ..dynamics import PAPER_PARAMETERS, DynamicParameters, params_vector
 from ..errors import FalconError, InputError
 from ..estimation import VelocityEstimator
-from ..kinematics import FK_SETTINGS, forward_kinematics
+from ..kinematics import _RAD_PER_TICK, FK_SETTINGS, forward_kinematics
 from ..plant import Reading
 from ..tracker import EncoderTracker
 from ..units import GRAMS_PER_MASS_UNIT
@@ -65,9 +65,22 @@ DEFAULT_LAMBDA = 150.0
 #: Default dead zone of the adaptation on |s| (m/s): one encoder tick (0.04 mm) times the
 #: default Lambda, plus the FOAW rate noise, is about the resolution of s.
 DEFAULT_DEAD_ZONE = 0.005
-#: Cutoff (Hz) of the first-order low-pass on the error rate e_dot used by the feedforward
-#: and the adaptation (0 disables it); see docs/control.md for the measurements.
+#: Cutoff (Hz) of the first-order low-pass on the error rate e_dot that drives the
+#: adaptation only (0 disables it); the torque uses the raw e_dot (docs/control.md).
 DEFAULT_RATE_FILTER_HZ = 20.0
+#: Time constant (s) of the encoder-noise monitor's running share of flicker samples.
+NOISE_MONITOR_TAU = 0.2
+#: FOAW band (ticks) per tick of estimated encoder noise RMS (never below the estimator's own).
+NOISE_BAND_PER_TICK = 4.0
+# Share of samples whose second tick difference is 2 or more, against the RMS (ticks) of
+# Gaussian noise added before rounding; a smooth motion, quantised, never makes one (its
+# tick steps differ by at most 1 from one sample to the next), at any speed. Measured on
+# quantised ramps of 0-3.3 ticks/ms with 20,000 samples (docs/control.md).
+_FLICKER_SHARE = np.array([0.0, 0.01, 0.11, 0.28, 0.44, 0.556, 0.65])
+_FLICKER_NOISE = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5])
+#: The monitor starts at the share of 1 tick RMS: noisy until the encoders show otherwise
+#: (a wide band while the grip starts off costs nothing; a narrow one on noise chatters).
+_FLICKER_START = 0.556
 #: Reference speed (m/s) below which the grip is meant to rest and the adaptation holds.
 DEFAULT_REST_SPEED = 0.002
 #: Seconds of motion after which an estimate flagged uncertain at rest is trusted again.
@@ -232,7 +245,7 @@ class TrackingController(_Measured):
                  k: float | None = None, gamma0: float | None = None, m_bar: float | None = None,
                  adapt: bool = True, max_toy_grams: float | None = None,
                  min_toy_grams: float = DEFAULT_MIN_TOY_GRAMS, torque_limit: float = DEFAULT_TORQUE_LIMIT,
-                 points=None, rate_filter_hz: float = DEFAULT_RATE_FILTER_HZ,
+                 points=None, rate_filter_hz: float = DEFAULT_RATE_FILTER_HZ, noise_monitor: bool = True,
                  rest_speed: float = DEFAULT_REST_SPEED, resolve_time: float = DEFAULT_RESOLVE_TIME,
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
                  friction_eps: float = 0.05, friction_correction_eps: float | None = 0.1,
@@ -269,6 +282,7 @@ class TrackingController(_Measured):
         self.rate_filter_hz = float(rate_filter_hz)
         self.rest_speed = float(rest_speed)
         self.resolve_time = float(resolve_time)
+        self.noise_monitor = bool(noise_monitor)
         if law not in _LAWS:
             raise InputError(f"update law must be 'consistent' or 'paper', got {law!r}")
         if friction not in _FRICTION_MODES:
@@ -298,6 +312,11 @@ class TrackingController(_Measured):
         self._ed_f = np.zeros(3)
         self._ed = np.empty(3)
         self._filter_primed = False
+        self._band0 = float(getattr(self.estimator, "band", 0.0))
+        self._ticks1 = np.zeros(3)
+        self._ticks2 = np.zeros(3)
+        self._n_ticks = 0
+        self._flicker = 0.0
         self._uncertain = False
         self._pushed = False
         self._moving_for = 0.0
@@ -318,6 +337,9 @@ class TrackingController(_Measured):
         self.gamma_hat = self.gamma0
         self._filter_primed = False
         self._ed_f[:] = 0.0
+        self._n_ticks = 0
+        self._flicker = _FLICKER_START if self.noise_monitor else 0.0
+        self._set_band()
         self._uncertain = False
         self._pushed = False
         self._moving_for = 0.0
@@ -344,7 +366,38 @@ class TrackingController(_Measured):
 
     _holding = False
 
+    @property
+    def noise_ticks_estimate(self) -> float:
+        """Encoder noise (ticks RMS) the monitor estimates now (0 while it is off)."""
+        return float(np.interp(self._flicker, _FLICKER_SHARE, _FLICKER_NOISE))
+
+    def _set_band(self) -> None:
+        if self.noise_monitor and getattr(self.estimator, "method", None) == "foaw":
+            widen = max(1.0, NOISE_BAND_PER_TICK * self.noise_ticks_estimate * _RAD_PER_TICK / self._band0)
+            self.estimator.band = self._band0 * widen
+
+    def _watch_noise(self, reading: Reading, h: float) -> None:
+        """Encoder-noise monitor: the running share of samples whose second tick difference is
+        2 or more (flicker), mapped to ticks RMS; the FOAW band follows it."""
+        t = reading.ticks
+        t1, t2 = self._ticks1, self._ticks2
+        if self._n_ticks >= 2:
+            hit = 0.0
+            for i in range(3):
+                d2 = (t[i] - t1[i]) - (t1[i] - t2[i])
+                if d2 >= 2 or d2 <= -2:
+                    hit += 1.0 / 3.0
+            self._flicker += (1.0 - math.exp(-h / NOISE_MONITOR_TAU)) * (hit - self._flicker)
+        else:
+            self._n_ticks += 1
+        t2[:] = t1
+        t1[0], t1[1], t1[2] = t[0], t[1], t[2]
+        self._set_band()
+
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
+        if self.noise_monitor:
+            self._watch_noise(reading, self.dt if math.isnan(self._t_prev) else
+                              min(max(reading.t - self._t_prev, 0.0), 5.0 * self.dt))
         h = self._measure(reading)
         ed = self._ed
         np.subtract(self._v, xd_d, out=ed)
@@ -365,7 +418,7 @@ class TrackingController(_Measured):
             self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
             self.gamma_hat, self.m_bar, k_eff, self._law, self.adapt, h, self.dead_zone, self._fmode,
             self.friction_eps, self.friction_correction_eps,
-            self.estimator.qd, self._e, self._s, self._tau, self._ed_f, self.gamma_lo, holding)
+            self.estimator.qd, self._e, self._s, self._tau, self._ed_f, self.gamma_lo, holding, ed)
         if not ok:
             raise ControllerError(f"singular Jacobian at t = {reading.t:.3f} s, x = {self._x}")
         if holding:

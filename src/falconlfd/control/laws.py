@@ -66,7 +66,7 @@ def rates(qd, x, J, v, Jd):
 
 @K.jit
 def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar, k, law, adapt, h,
-                  dead_zone, fric_mode, eps, eps_c, qd_est, e, s, tau, ed_f, gamma_lo, hold):
+                  dead_zone, fric_mode, eps, eps_c, qd_est, e, s, tau, ed_f, gamma_lo, hold, ed_c):
     r"""One step of the tracking law: update gamma_hat, then the torque into ``tau``.
 
     ``P`` is :func:`falconlfd.dynamics.params_vector` of the nominal model, ``Lam`` and
@@ -80,17 +80,20 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
     ``max(0, 1 - dead_zone / |s|)``, so the estimate stops drifting while |s| is at the
     level of the sensor's resolution (0 disables it). ``eps`` and ``eps_c`` are the
     friction compensation's smoothing rates (rad/s) of the desired motion and of the
-    correction (mode 4). ``ed_f`` (3,) is the low-passed error rate
-    :math:`\dot e_f`: it replaces :math:`\dot e` in :math:`\ddot x_r = \ddot x_d - \Lambda
-    \dot e_f` (feedforward and regressor) and in the adaptation's sliding variable
-    :math:`s_f = \dot e_f + \Lambda e` (pass the raw :math:`\dot e` to disable the filter);
-    the feedback ``-K_d s`` uses the raw ``s``. The estimate is projected onto
-    ``[gamma_lo, 1]``; ``hold`` freezes it (the grip is meant to rest). Writes e and s.
-    Returns ``(ok, gamma_hat_new)``.
+    correction (mode 4). ``ed_c`` (3,) is the error rate the torque uses,
+    :math:`\ddot x_r = \ddot x_d - \Lambda \dot e_c` (pass the raw :math:`\dot e`; a
+    low-pass here sits inside the loop whose gain is :math:`\hat M_x \Lambda`, far above
+    ``K_d``, and makes the replay shake, docs/control.md), with the raw ``s`` in ``-K_d s``.
+    ``ed_f`` (3,) is the low-passed error rate :math:`\dot e_f` that drives only the
+    adaptation: its sliding variable :math:`s_f = \dot e_f + \Lambda e` and its regressor
+    :math:`\ddot x_d - \Lambda \dot e_f` (pass the raw :math:`\dot e` to disable the
+    filter). The estimate is projected onto ``[gamma_lo, 1]``; ``hold`` freezes it (the
+    grip is meant to rest). Writes e and s. Returns ``(ok, gamma_hat_new)``.
     """
     c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
     xr_d = np.empty(3)
     xr_dd = np.empty(3)
+    xf_dd = np.empty(3)
     sf = np.empty(3)
     for i in range(3):
         e[i] = x[i] - x_d[i]
@@ -98,10 +101,11 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
         s[i] = ed + Lam[i] * e[i]
         sf[i] = ed_f[i] + Lam[i] * e[i]
         xr_d[i] = xd_d[i] - Lam[i] * e[i]
-        xr_dd[i] = xdd_d[i] - Lam[i] * ed_f[i]
+        xr_dd[i] = xdd_d[i] - Lam[i] * ed_c[i]
+        xf_dd[i] = xdd_d[i] - Lam[i] * ed_f[i]
     if adapt and not hold:
-        if law == 0:  # consistent form (FALCON.md section 7), on the filtered s
-            rate = -(m_bar / k) * (sf[0] * xr_dd[0] + sf[1] * (xr_dd[1] + g) + sf[2] * xr_dd[2])
+        if law == 0:  # consistent form (FALCON.md section 7), on the filtered s and regressor
+            rate = -(m_bar / k) * (sf[0] * xf_dd[0] + sf[1] * (xf_dd[1] + g) + sf[2] * xf_dd[2])
         else:  # paper eq. (15) as printed
             rate = -(m_bar * (sf[0] * xdd_d[0] + sf[1] * xdd_d[1] + sf[2] * xdd_d[2]) + g * sf[1]) / k
         if dead_zone > 0.0:
