@@ -42,6 +42,7 @@ def test_law_matches_the_cartesian_model():
         Jd = kin.jacobian_derivative(x, v)
         e, s, tau = np.empty(3), np.empty(3), np.empty(3)
         qd = J @ v
+        ed = v - xd_d
         ok, gamma = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd,
                                   m_hat / 1000.0, 1000.0, 500.0, 0, False, 1e-3, 0.0, 3, 0.1, 0.1, qd,
                                   e, s, tau, 0.5 * (v - xd_d), 0.0, False, v - xd_d)
@@ -58,15 +59,15 @@ def test_law_matches_the_cartesian_model():
         np.testing.assert_allclose(s, s_ref, atol=1e-15)
         # the consistent update law: gamma_dot = -(m_bar / k) s^T (x_ddot_r + g)
         _, g1 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.5, 1000.0,
-                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, v - xd_d, 0.0, False, v - xd_d)
+                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, ed, 0.0, False, ed)
         expected = 0.5 - 1e-3 * (1000.0 / 500.0) * s_ref @ (xr_dd + [0.0, P.g, 0.0])
         assert g1 == pytest.approx(min(1.0, max(0.0, expected)), rel=1e-12)
         # held: unchanged; projected onto [gamma_lo, 1]
         _, g2 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.5, 1000.0,
-                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, v - xd_d, 0.0, True, v - xd_d)
+                              500.0, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, ed, 0.0, True, ed)
         assert g2 == 0.5
         _, g3 = tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, dyn.params_vector(P), Lam, Kd, 0.45, 1000.0,
-                              1e-3, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, v - xd_d, 0.45, False, v - xd_d)
+                              1e-3, 0, True, 1e-3, 0.0, 3, 0.1, 0.1, qd, e, s, tau, ed, 0.45, False, ed)
         assert 0.45 <= g3 <= 1.0
 
 
