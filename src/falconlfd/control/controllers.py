@@ -71,6 +71,8 @@ DEFAULT_RATE_FILTER_HZ = 20.0
 #: Time constant (s) of the encoder-noise monitor's running share of flicker samples.
 NOISE_MONITOR_TAU = 0.2
 #: FOAW band (ticks) per tick of estimated encoder noise RMS (never below the estimator's own).
+#: 4.5 or more cut the paper experiment's torque change at 1 tick from 200 to 55 counts per step
+#: but biased the toy estimate on a short reach (20 g for 40 g) and slowed its settling.
 NOISE_BAND_PER_TICK = 4.0
 # Share of samples whose second tick difference is 2 or more, against the RMS (ticks) of
 # Gaussian noise added before rounding; a smooth motion, quantised, never makes one (its
