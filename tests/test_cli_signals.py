@@ -51,7 +51,10 @@ def _run_and_signal(argv, sig, updates: int, timeout: float = 120.0, code: str =
             if not b:
                 break
             err.extend(b)
-            if err.count(b"\r") >= updates:
+            if not seen.is_set() and err.count(b"\r") >= updates:
+                # signalled from here, the moment the line shows: a poll's delay would let a fast
+                # machine's virtual-time run reach its end before the signal
+                p.send_signal(sig)
                 seen.set()
 
     t = threading.Thread(target=read, daemon=True)
@@ -66,7 +69,6 @@ def _run_and_signal(argv, sig, updates: int, timeout: float = 120.0, code: str =
             p.wait(timeout)
             text = bytes(err).decode(errors="replace")
             raise AssertionError(f"no status line (exit {p.returncode}): {text}")
-        p.send_signal(sig)
         out = p.stdout.read()
         p.wait(timeout)
     finally:
@@ -110,7 +112,9 @@ def test_record_interrupted_keeps_the_demonstration_and_the_run_log(tmp_path, ca
 
 @pytest.mark.parametrize("sig, code, name, device", [
     (signal.SIGHUP, 129, "SIGHUP", ["--device", "emulated", "--realtime"]),
-    (signal.SIGTERM, 143, "SIGTERM", ["--device", "sim"]),
+    # virtual time runs as fast as the machine: 60 s of settle (the cap) after the 40 s keep it
+    # running for 100 000 cycles, signalled after 1000
+    (signal.SIGTERM, 143, "SIGTERM", ["--device", "sim", "--settle", "60"]),
 ])
 def test_replay_interrupted_keeps_the_run_log(long_traj, tmp_path, capsys, sig, code, name, device):
     out_log = tmp_path / "r.h5"
