@@ -357,3 +357,19 @@ def test_cli_app_refuses_bad_options(tmp_path):
     assert main(["app", str(tmp_path / "lib"), "--device", "sim", "--port", "70000"]) == 2
     (tmp_path / "file").write_text("x")
     assert main(["app", str(tmp_path / "file"), "--device", "sim"]) == 2
+
+
+def test_station_moves_the_start_and_end_through_the_retargeting_api(station):
+    pytest.importorskip("movement_primitives")
+    d = _record(station)
+    station.check(d.id)
+    r = station.retarget(d.id, "a", start=[10.0, -25.0, 112.0], end=[-8.0, 35.0, 128.0])
+    traj = d.trajectory()
+    assert np.allclose(traj.start * 1e3, [10.0, -25.0, 112.0], atol=1e-6)
+    assert np.allclose(traj.end * 1e3, [-8.0, 35.0, 128.0], atol=1e-6)
+    assert r["draft"]["edits"]["start_mm"] == pytest.approx([10.0, -25.0, 112.0])
+    assert len(r["path"]["x"]) > 10
+    with pytest.raises(InputError, match=r"workspace|reach|outside"):  # far outside: refused, with why
+        station.retarget(d.id, "a", end=[0.0, 200.0, 130.0])
+    station.choose(d.id, "smooth", "a")  # a new smoothing level drops the edits
+    assert d.edited is None and not d.edits

@@ -274,7 +274,9 @@ def test_a_dropped_websocket_and_a_closed_page_lose_nothing(browser, server, sta
     assert station.activity.running
     page = open_page(browser, server)  # a new page finds the recording and its trace
     wait_activity(page, "record:running")
-    assert page.evaluate("view.robot.length") > 10
+    n_hist = page.evaluate("view.robot.length")
+    assert n_hist > 10
+    page.wait_for_function(f"view.robot.length > {n_hist}")  # the frames continue the history
     # 1.2 s recorded (simulated time) before the stop: the draft's duration then says nothing was
     # lost; it used to depend on how long the steps above took (a fast machine: about a second)
     recorded(station, 1.2)

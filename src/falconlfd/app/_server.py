@@ -8,8 +8,9 @@ token).
 
 WebSocket ``/api/live``: the server sends
 
-* ``{"type": "hello", "state": {...}, "history": {...} | null}`` once on connect (the
-  current activity's trace so far, so a page that reconnects loses nothing it could show);
+* ``{"type": "hello", "state": {...}, "history": {...} | null, "activity": id}`` once on
+  connect (the current activity's trace so far, so a page that reconnects loses nothing it
+  could show; frames with the same ``activity`` continue it);
 * ``{"type": "state", "state": {...}}`` whenever the station's state changes;
 * ``{"type": "frame", "seq": n, "activity": id, ...}`` :data:`~._live.FRAME_HZ` times a
   second while an activity runs: the new trace points (``t``, ``x`` and ``x_d`` in mm,
@@ -379,7 +380,9 @@ def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...
         history = station.live_history(advance=not hub.clients)
         q = hub.add()
         try:
-            hello = {"type": "hello", "state": station.state(), "history": history, "frame_hz": FRAME_HZ}
+            a = station.activity
+            hello = {"type": "hello", "state": station.state(), "history": history, "frame_hz": FRAME_HZ,
+                     "activity": None if a is None else id(a)}
             await ws.send_text(json.dumps(hello, allow_nan=False))
 
             async def pump():

@@ -95,6 +95,7 @@ function connect() {
       connect.delay = 250;
       applyState(msg.state);
       resetTrace();
+      S.activityId = msg.activity;  // frames of this activity continue the history
       if (msg.history) addPoints(msg.history, true);
     } else if (msg.type === "state") applyState(msg.state);
     else if (msg.type === "frame") onFrame(msg);
