@@ -209,7 +209,8 @@ class RunLog:
             slots = int(self.slot[n - 1]) + 1
             skipped = slots - n
             missed = int(np.count_nonzero(late > frac * self.dt)) + skipped
-            out.update(late_max=float(np.nanmax(late)), skipped=float(skipped), slots=float(slots),
+            late_max = float(np.nanmax(late)) if np.isfinite(late).any() else nan  # NaN: a log without it
+            out.update(late_max=late_max, skipped=float(skipped), slots=float(slots),
                        missed=float(missed), missed_per_10k=1e4 * missed / slots)
         else:
             out.update(late_max=nan, skipped=nan, slots=nan, missed=nan, missed_per_10k=nan)
