@@ -7,6 +7,7 @@ a timing threshold)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -210,9 +211,13 @@ def test_a_session_from_each_input_in_each_mode(kind, mode, device, items, tmp_p
             if mode != "momentary":
                 drv.send("release", 1)
         seen += wait_for(sub, lambda m: m["type"] == "task_end", "task end")
-        if mode == "momentary":
-            drv.send("release", 1)
         summary = s.wait(TIMEOUT)
+        if mode == "momentary":
+            # the hand lets go after the session (until_tasks=1) ended and closed its input: an
+            # evdev FIFO without its reader refuses the write. Sent between the task's end and the
+            # session's close, the release raced that close (BrokenPipeError on a loaded machine)
+            with contextlib.suppress(BrokenPipeError):
+                drv.send("release", 1)
     finally:
         if s is not None and s.running:
             s.close()  # a failed wait must not leave the session running
