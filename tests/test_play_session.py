@@ -4,6 +4,7 @@ virtual time (deterministic: event times are loop times); the session log; the C
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import textwrap
@@ -425,3 +426,43 @@ def test_scan_cue_tone_is_a_wav():
     with wave.open(io.BytesIO(tone_wav(3)), "rb") as w:
         assert w.getnchannels() == 1 and w.getframerate() == 22050 and w.getnframes() == int(0.25 * 22050)
     assert tone_wav(0) != tone_wav(1)  # a pitch per item
+
+
+_PLAY_CLI = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+@pytest.mark.parametrize(("sig", "code", "name"),
+                         [(signal.SIGINT, 130, "Ctrl-C"), (signal.SIGTERM, 143, "SIGTERM")])
+@pytest.mark.parametrize("when", [b"\r", b"play: "])
+def test_cli_play_interrupted_exits_with_the_signal_code(library, tmp_path, capsys, sig, code, name, when):
+    """A signal during a real-time play session (sent once the status line shows it running, or as
+    soon as the session is announced, while the device may still be opening) ends the session:
+    exit 130 or 143 (it was 0, and a Ctrl-C while the device opened left the process hanging),
+    and the session log so far is readable by `show`."""
+    ev = tmp_path / "ev.csv"
+    ev.write_text("time_s,switch,event\n0.2,1,press\n0.3,1,release\n")
+    log = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-c", _PLAY_CLI, "play", str(library), "reach", "--device", "sim",
+                          "--input", f"script:{ev}", "--log", str(log), "--status"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    err = bytearray()
+    try:
+        while when not in err:
+            b = p.stderr.read1(4096)
+            assert b, f"ended before the signal (exit {p.wait()}): {bytes(err).decode(errors='replace')}"
+            err.extend(b)
+        p.send_signal(sig)
+        out, rest = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    text = (bytes(err) + rest).decode(errors="replace")
+    assert p.returncode == code, text
+    assert f"interrupted ({name})" in text
+    assert "Traceback" not in text
+    if when == b"\r" or (log / "session.h5").exists():
+        assert main(["show", str(log / "session.h5")]) == 0
+        assert "session log" in capsys.readouterr().out
+    else:  # the signal came before the loop started: said so, by play or by the entry point
+        assert "before the session started" in text or "files are written whole or not at all" in text

@@ -18,7 +18,7 @@ import typer
 
 from ..errors import InputError
 from . import app
-from ._common import bounded, caps, check_output_dir, handle_signals
+from ._common import bounded, caps, check_output_dir, handle_signals, signal_exit_code, signal_name
 
 _STOPPED = 3
 
@@ -186,10 +186,10 @@ def play(
     items = ", ".join(it.name for it in session.items)
     typer.echo(f"play: {items} on {device} ({mode}); inputs: {', '.join(specs)}", err=True)
     sub = session.subscribe(64)
-    interrupted = False
+    interrupted: KeyboardInterrupt | None = None
     with handle_signals():
-        session.start()
         try:
+            session.start()  # inside the try: a signal while the device opens still ends the session
             for msg in sub:
                 if msg["type"] == "state" and show:
                     sys.stderr.write("\r" + _status(msg) + "   ")
@@ -200,11 +200,16 @@ def play(
                             f"end {msg['item']}: {msg['cause']}" if msg["type"] == "task_end" else
                             f"SAFETY {msg['kind']}: {msg['message']}")
                     sys.stderr.write(f"  {what}\n")
-        except KeyboardInterrupt:
-            interrupted = True
-            session.close()
+        except KeyboardInterrupt as exc:
+            interrupted = exc
+            if session.started:
+                session.close()
     if show:
         sys.stderr.write("\n")
+    if interrupted is not None and not session.started:  # stopped before the loop ran: nothing moved
+        typer.echo(f"interrupted ({signal_name(interrupted)}) before the session started; nothing moved",
+                   err=True)
+        raise typer.Exit(signal_exit_code(interrupted))
     summary = session.wait(60)
     _print_summary(summary)
     if as_json:
@@ -212,8 +217,9 @@ def play(
     if summary.get("error"):
         typer.echo(f"stopped: {summary['error']}", err=True)
         raise typer.Exit(_STOPPED)
-    if interrupted:
-        typer.echo("interrupted: motion stopped, session ended", err=True)
+    if interrupted is not None:
+        typer.echo(f"interrupted ({signal_name(interrupted)}): motion stopped, session ended", err=True)
+        raise typer.Exit(signal_exit_code(interrupted))  # 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP
 
 
 def _print_summary(s: dict) -> None:

@@ -617,6 +617,11 @@ class PlaySession:
 
     # ---- state ----------------------------------------------------------------------
     @property
+    def started(self) -> bool:
+        """Whether the loop was started (so :meth:`close` and :meth:`wait` end it)."""
+        return self._loop_thread is not None
+
+    @property
     def running(self) -> bool:
         return self._started and not self._done.is_set()
 
