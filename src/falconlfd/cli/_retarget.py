@@ -13,12 +13,20 @@ from typing import Annotated
 import typer
 
 from . import app
-from ._common import bounded, caps, check_outputs
+from ._common import Force, bounded, caps, check_outputs, same_file
 
-_FORCE = typer.Option("--force", help="Replace an existing output file.")
+
+def _box() -> str:
+    from ..kinematics import WORKSPACE_BOX
+
+    return ", ".join(f"{a} {lo:g} to {hi:g}" for a, (lo, hi) in zip("xyz", WORKSPACE_BOX, strict=True))
 
 
 def _point(text: str, option: str):
+    """``X,Y,Z`` in metres, each coordinate within the Falcon's workspace box (refused before any
+    file is read: a point outside can never be reached, and huge values overflow the fit)."""
+    from ..kinematics import WORKSPACE_BOX
+
     parts = [p.strip() for p in text.split(",")]
     try:
         vals = [float(p) for p in parts]
@@ -27,6 +35,10 @@ def _point(text: str, option: str):
     if len(vals) != 3 or not all(v == v and abs(v) != float("inf") for v in vals):
         raise typer.BadParameter(f"{text!r} is not three numbers X,Y,Z in metres "
                                  "(for example 0.01,0.02,0.12)", param_hint=option)
+    for axis, v, (lo, hi) in zip("xyz", vals, WORKSPACE_BOX, strict=True):
+        if not lo <= v <= hi:
+            raise typer.BadParameter(f"{text!r}: {axis} = {v:g} m is outside the Falcon's workspace "
+                                     f"({_box()} m)", param_hint=option)
     return vals
 
 
@@ -43,7 +55,8 @@ def _limits(mode_speed):
 @app.command()
 def retarget(
     traj: Annotated[pathlib.Path, typer.Argument(help="Trajectory file (HDF5) of the demonstrated task.")],
-    start: Annotated[str, typer.Option(help="New start X,Y,Z (m).")],
+    start: Annotated[str, typer.Option(help="New start X,Y,Z (m), within the workspace (x -0.06 to 0.06, y -0.065 to "
+                                 "0.065, z 0.055 to 0.185).")],
     goal: Annotated[str, typer.Option(
         help="New goal X,Y,Z (m); equal to --start for a pick-and-return loop.")],
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Trajectory file to write.")],
@@ -53,7 +66,7 @@ def retarget(
     mode_speed: Annotated[float | None, typer.Option(
         help=f"Speed limit of the child's mode (m/s) {caps(0.001, 0.3, 'm/s')}, on top of the device's.",
         callback=bounded(0.001, 0.3, "m/s"))] = None,
-    force: Annotated[bool, _FORCE] = False,
+    force: Force = False,
 ) -> None:
     """Carry a demonstrated movement to a new start and goal (dynamic movement primitive)."""
     from ..primitives import retarget as _retarget
@@ -81,7 +94,7 @@ def rescale(
     mode_speed: Annotated[float | None, typer.Option(
         help=f"Speed limit of the child's mode (m/s) {caps(0.001, 0.3, 'm/s')}, on top of the device's.",
         callback=bounded(0.001, 0.3, "m/s"))] = None,
-    force: Annotated[bool, _FORCE] = False,
+    force: Force = False,
 ) -> None:
     """Replay the same path slower (or faster, within the device's and the mode's speed limits)."""
     from ..primitives import scale_speed
@@ -101,7 +114,7 @@ def promp(
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Mean trajectory file to write.")],
     via: Annotated[list[str] | None, typer.Option(
         help="Pass through a point: PHASE:X,Y,Z with PHASE in [0, 1] (0 start, 1 goal); repeatable.")] = None,
-    force: Annotated[bool, _FORCE] = False,
+    force: Force = False,
 ) -> None:
     """Mean and spread of several demonstrations (a ProMP), optionally through new points."""
     import numpy as np
@@ -119,6 +132,11 @@ def promp(
         if not sep or not (0.0 <= zf <= 1.0):
             raise typer.BadParameter(f"{v!r} is not PHASE:X,Y,Z with PHASE in [0, 1]", param_hint="--via")
         points.append((zf, _point(rest, "--via")))
+    for i, a in enumerate(trajs):
+        for j in range(i):
+            if same_file(a, trajs[j]):
+                raise typer.BadParameter(f"{a} is given twice (TRAJ {j + 1} and {i + 1}): a ProMP needs "
+                                         "different demonstrations", param_hint="TRAJS")
     check_outputs([("-o", output)], [(f"TRAJ {i + 1}", p) for i, p in enumerate(trajs)], force=force)
     dist = TaskDistribution.from_trajectories([load_trajectory(p) for p in trajs])
     for z, p in points:
