@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from . import app
-from ._common import bounded
+from ._common import Force, bounded, check_outputs
 
 tasks_app = typer.Typer(help="Build, edit and share a task library (a folder of tasks).",
                         no_args_is_help=True)
@@ -159,10 +159,11 @@ def check(ctx: typer.Context) -> None:
 def export(ctx: typer.Context,
            output: Annotated[pathlib.Path, typer.Argument(help="Task-set file to write (.tasks.zip).")],
            names: Annotated[list[str] | None, typer.Argument(help="Tasks to export (default all).")] = None,
-           force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+           force: Force = False,
            ) -> None:
     """Write tasks as one task-set file to send to another helper."""
     lib = _lib(ctx)
+    check_outputs([("OUTPUT", output)], force=force)  # a directory, an unwritable place: before any work
     out = lib.export(output, names or None, force=force)
     typer.echo(f"exported {len(names) if names else len(lib.tasks())} task(s) -> {out}")
 
