@@ -57,6 +57,19 @@ def _command():
     return _COMMAND["cmd"]
 
 
+def _interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
+    """The ``KeyboardInterrupt`` behind typer's exit (its cause or context chain), if any: the
+    control loop's signal handler raises ``KeyboardInterrupt("signal SIGTERM")`` itself."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        e = e.__cause__ or e.__context__
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning user mistakes into exit code 2 without a traceback."""
     from ._common import _SIGNAL_CODES, handle_signals, last_signal, signal_exit_code
@@ -69,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         code = code if isinstance(code, int) else (0 if code is None else 2)
         if code == 130 and last_signal["name"] in _SIGNAL_CODES:  # typer turns every interrupt into 130
             code = _SIGNAL_CODES[last_signal["name"]]
+        elif code == 130 and (ki := _interrupt_of(exc)) is not None:  # the loop's own handler raised it
+            code = signal_exit_code(ki)
         if code in (130, 143, 129) and not last_signal["reported"]:  # a command that did not say it
             name = {143: "SIGTERM", 129: "SIGHUP"}.get(code, "Ctrl-C")
             typer.echo(f"interrupted ({name}); files are written whole or not at all", err=True)
