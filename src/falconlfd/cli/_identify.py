@@ -17,7 +17,7 @@ from typing import Annotated
 import typer
 
 from . import app
-from ._common import Force, bounded, check_outputs
+from ._common import Force, bounded, caps, check_outputs
 
 _REFUSED = 4
 _STOPPED = 3
@@ -34,14 +34,14 @@ class IdentifyDevice(enum.StrEnum):
 def identify(
     device: Annotated[IdentifyDevice, typer.Option(help="sim, emulated, usb or mujoco.")],
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Profile to write (JSON).")],
-    duration: Annotated[float, typer.Option(help="Seconds of excitation (5-60).",
+    duration: Annotated[float, typer.Option(help=f"Seconds of excitation {caps(5, 60, 's')}.",
                                             callback=bounded(5.0, 60.0, "s"))] = 20.0,
     seed: Annotated[int, typer.Option(help="Seed of the excitation (and of simulated devices) "
                                       "[0 to 4294967295].", min=0, max=2**32 - 1)] = 0,
     install: Annotated[bool, typer.Option(
         help="Also install the profile where replay, experiment and sessions find it (keyed by "
              "the USB serial, else by the device kind).")] = False,
-    mismatch: Annotated[float, typer.Option(help="sim: plant parameter mismatch (fraction).",
+    mismatch: Annotated[float, typer.Option(help=f"sim: plant parameter mismatch (fraction) {caps(0, 0.5)}.",
                                             callback=bounded(0.0, 0.5))] = 0.0,
     serial: Annotated[str | None, typer.Option(help="usb: serial of the Falcon (several attached).")] = None,
     firmware: Annotated[pathlib.Path | None, typer.Option(help="usb/emulated: firmware image.")] = None,
@@ -64,7 +64,7 @@ def identify(
     kind = device.value
     installed = None
     outputs = [("-o", output)]
-    check_outputs(outputs, force=force)
+    check_outputs(outputs, [("--firmware", firmware)], force=force)
     if kind == "sim":
         plant = FalconSimulator(SimConfig(mismatch=mismatch), seed=seed)
     else:
