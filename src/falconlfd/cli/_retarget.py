@@ -55,8 +55,8 @@ def _limits(mode_speed):
 @app.command()
 def retarget(
     traj: Annotated[pathlib.Path, typer.Argument(help="Trajectory file (HDF5) of the demonstrated task.")],
-    start: Annotated[str, typer.Option(help="New start X,Y,Z (m), within the workspace (x -0.06 to 0.06, y -0.065 to "
-                                 "0.065, z 0.055 to 0.185).")],
+    start: Annotated[str, typer.Option(help="New start X,Y,Z (m), within the workspace (x -0.06 to 0.06, "
+                                 "y -0.065 to 0.065, z 0.055 to 0.185).")],
     goal: Annotated[str, typer.Option(
         help="New goal X,Y,Z (m); equal to --start for a pick-and-return loop.")],
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Trajectory file to write.")],
