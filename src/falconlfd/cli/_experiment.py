@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from ..errors import InputError
 from . import app
 from ._common import Force, bounded, check_output_dir
 
@@ -66,7 +67,15 @@ def paper(
     from ..sim import SimConfig
 
     names = controllers_from_text(controllers)
-    check_output_dir("--out", out, force=force, files=output_names(names, plots))
+    files = output_names(names, plots)
+    check_output_dir("--out", out, force=force, files=files)
+    # Files an earlier run with other --controllers or with figures left: beside this run's
+    # metrics.json they would look current. Refused without --force, removed with it.
+    stale = [f for f in output_names(controllers_from_text("adaptive,computed_torque,pd"), True)
+             if f not in files and out.is_dir() and (out / f).exists()]
+    if stale and not force:
+        raise InputError(f"--out {out} holds {', '.join(stale)} from an earlier run, which this run would "
+                         "not replace; pass --force to remove them, or choose another --out")
     if law not in ("consistent", "paper"):
         raise typer.BadParameter(f"expected 'consistent' or 'paper', got {law!r}", param_hint="--law")
     if friction not in ("stick", "smooth", "none"):
@@ -82,6 +91,10 @@ def paper(
                         sim=sim, seed=seed, max_toy_grams=max_toy_grams,
                         params=prof.params if prof is not None else None, **extra)
     con = Console()
+    for f in stale:
+        (out / f).unlink(missing_ok=True)
+    if stale:
+        con.print(f"removed {', '.join(stale)} of an earlier run from {out}/ (--force)")
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=con, transient=True) as bar:
         task = bar.add_task("demonstration, fit and replays", total=1.0)
@@ -106,6 +119,8 @@ def paper(
         if bound and bound.get("message"):
             con.print(f"note: {name}: {bound['message']}")
     t = result.timings
-    con.print(f"simulated {t['simulated_time_per_controller']:.2f} s x {len(names)} controllers in "
+    n_ctl = f"{len(names)} controller" + ("s" if len(names) != 1 else "")
+    con.print(f"simulated {t['simulated_time_per_controller']:.2f} s x {n_ctl} in "
               f"{t['simulations']:.2f} s wall; whole run {t['total']:.2f} s")
-    con.print(f"wrote {len(result.files)} files to {out}/ (metrics.json, figures, HDF5 data)")
+    con.print(f"wrote {len(result.files)} files to {out}/ (metrics.json, {'figures, ' if plots else ''}HDF5 "
+              "data)")
