@@ -1,9 +1,10 @@
 """``falconlfd play LIB [TASK ...]``: a play session, a thin front end of
 :class:`falconlfd.play.PlaySession` (the helper's app drives the same object).
 
-Exit codes: 0 the session ended (``--until`` reached, or Ctrl-C / ``q`` from the
-keyboard, which stop any motion first), 2 a usage or input error (before anything
-moves), 3 a safety stop or a device failure (the session log keeps what happened).
+Exit codes: 0 the session ended (``--until`` reached, or ``q`` from the keyboard, which
+stops any motion first), 2 a usage or input error (before anything moves), 3 a safety
+stop or a device failure (the session log keeps what happened), 130 / 143 / 129 Ctrl-C,
+SIGTERM, SIGHUP (motion stopped first, the session log kept).
 """
 
 from __future__ import annotations
@@ -21,6 +22,10 @@ from . import app
 from ._common import bounded, caps, check_output_dir, handle_signals, signal_exit_code, signal_name
 
 _STOPPED = 3
+#: ``--until N``: at most this many tasks (a larger number is a typo; give a time instead).
+MAX_UNTIL_TASKS = 100000
+#: ``--switch-filter`` times, as ``--acceptance``, ``--lockout`` and ``--debounce`` (s).
+FILTER_CAPS = {"acceptance": 5.0, "lockout": 10.0, "debounce": 0.5}
 
 
 #: the controllers a play session can follow a task with (``gravity`` only holds the grip)
@@ -38,8 +43,10 @@ def parse_until(text: str | None) -> tuple[int | None, float | None]:
         if not 0 < v <= 24 * 3600:
             raise InputError(f"--until {text!r}: a time between 0 and 24 h is needed")
         return None, v
-    if t.isdigit() and int(t) >= 1:
+    if t.isdigit() and 1 <= int(t) <= MAX_UNTIL_TASKS:
         return int(t), None
+    if t.isdigit():
+        raise InputError(f"--until {text!r}: a number of tasks between 1 and {MAX_UNTIL_TASKS} is needed")
     raise InputError(f"--until {text!r}: expected a number of tasks (e.g. 5) or a time (e.g. 30s, 10min)")
 
 
@@ -60,9 +67,13 @@ def parse_switch_filters(entries: list[str] | None, default) -> dict:
             if name not in ("acceptance", "lockout", "debounce"):
                 raise InputError(f"--switch-filter {e!r}: {name!r} is not acceptance, lockout or debounce")
             try:
-                values[name] = float(val)
+                v = float(val)
             except ValueError:
                 raise InputError(f"--switch-filter {e!r}: {val!r} is not a time in seconds") from None
+            if not 0 <= v <= FILTER_CAPS[name]:  # NaN fails too
+                raise InputError(f"--switch-filter {e!r}: {name} {val.strip()} s is outside 0 to "
+                                 f"{FILTER_CAPS[name]:g} s (as --{name})")
+            values[name] = v
         out[int(sw)] = replace(default, **values)
     return out
 
@@ -112,7 +123,8 @@ def play(
         help="Filter times of one switch, SWITCH:NAME=S,... (acceptance, lockout, debounce), e.g. "
              "2:acceptance=0.4,lockout=1; repeat per switch.")] = None,
     stop_switch: Annotated[list[int] | None, typer.Option(help="Switch number that acts as the separate stop "
-                                                          "(repeat for several).", min=1, max=16)] = None,
+                                                          "(repeat for several) [1 to 16].", min=1, max=16)]
+    = None,
     stop_time: Annotated[float, typer.Option(help=f"Every stop and resume ramps within this time (s) "
                                              f"{caps(0.05, 2, 's')}.", callback=bounded(0.05, 2, "s"))] = 0.3,
     scan_interval: Annotated[float, typer.Option(help=f"scan: seconds per item {caps(0.2, 30, 's')}.",
@@ -154,7 +166,8 @@ def play(
         raise InputError("--json writes summary.json into the --log directory: give --log DIR")
     until_tasks, until_time = parse_until(until)
     files = ["session.h5"] + (["summary.json"] if as_json else [])
-    check_output_dir("--log", log, force=force, files=files)
+    scripts = [(f"--input {s}", s.partition(":")[2]) for s in input_ or [] if s.startswith("script:")]
+    check_output_dir("--log", log, force=force, files=files, inputs=[(n, p) for n, p in scripts if p])
     from ..play.inputs import parse_keymap, parse_markers
 
     keymap = parse_keymap(key)
@@ -217,9 +230,10 @@ def play(
     if summary.get("error"):
         typer.echo(f"stopped: {summary['error']}", err=True)
         raise typer.Exit(_STOPPED)
-    if interrupted is not None:
-        typer.echo(f"interrupted ({signal_name(interrupted)}): motion stopped, session ended", err=True)
-        raise typer.Exit(signal_exit_code(interrupted))  # 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP
+    if interrupted is not None:  # Ctrl-C, SIGTERM, SIGHUP: the shell's exit code (q from the keyboard: 0)
+        kept = f"; the session log so far in {summary['log']}" if summary.get("log") else ""
+        typer.echo(f"interrupted ({signal_name(interrupted)}): motion stopped, session ended{kept}", err=True)
+        raise typer.Exit(signal_exit_code(interrupted))
 
 
 def _print_summary(s: dict) -> None:
