@@ -13,8 +13,9 @@ from typing import Annotated
 
 import typer
 
+from ..errors import InputError
 from . import app
-from ._common import bounded, caps
+from ._common import bounded, caps, check_output_dir
 
 
 class AppDevice(enum.StrEnum):
@@ -34,7 +35,8 @@ def app_command(
                                       "only; 0.0.0.0 serves a tablet on the local network too.")]
     = "127.0.0.1",
     serial: Annotated[str | None, typer.Option(help="usb: serial of the Falcon (several attached).")] = None,
-    firmware: Annotated[pathlib.Path | None, typer.Option(help="usb: the Falcon's firmware image.")] = None,
+    firmware: Annotated[pathlib.Path | None, typer.Option(
+        help="usb, emulated: the Falcon's firmware image.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the simulated devices [0 to 4294967295].", min=0,
                                       max=2**32 - 1)] = 0,
     reach_duration: Annotated[float, typer.Option(
@@ -51,6 +53,11 @@ def app_command(
     from ..app import DeviceOptions, Station
     from ..app._serve import AppServer
 
+    if serial is not None and device.value != "usb":
+        raise InputError(f"--serial applies to --device usb only (not {device.value})")
+    if firmware is not None and device.value not in ("usb", "emulated"):
+        raise InputError(f"--firmware applies to --device usb or emulated only (not {device.value})")
+    check_output_dir("LIB", library)  # a folder that cannot be created or written: before the device opens
     opts = DeviceOptions(kind=device.value, serial=serial, firmware=firmware, seed=seed,
                          reach_duration=reach_duration, payload_grams=toy_grams)
     station = Station(library, opts, child_speed_limit=child_speed_limit)
