@@ -15,17 +15,22 @@ from typing import Annotated
 import typer
 
 from . import app
-from ._common import Force, bounded, check_outputs
+from ._common import Force, bounded, check_output_dir, check_outputs
 
 tasks_app = typer.Typer(help="Build, edit and share a task library (a folder of tasks).",
                         no_args_is_help=True)
 app.add_typer(tasks_app, name="tasks")
 
 
-def _lib(ctx: typer.Context, create: bool = False):
+def _lib(ctx: typer.Context, create: bool = False, write: bool = False):
+    """The library; ``create`` or ``write``: its folder is first checked to be writable (or
+    creatable), so an unwritable place is one clear line before any work."""
     from ..library import TaskLibrary
 
-    lib = TaskLibrary(ctx.obj["lib"], create=create)
+    path = ctx.obj["lib"]
+    if create or (write and path.exists()):  # a missing library: TaskLibrary says so
+        check_output_dir("LIB", path)
+    lib = TaskLibrary(path, create=create)
     ctx.call_on_close(lib.close)
     return lib
 
@@ -113,14 +118,14 @@ def show(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Task name
 def rename(ctx: typer.Context, old: Annotated[str, typer.Argument(help="Current name.")],
            new: Annotated[str, typer.Argument(help="New name.")]) -> None:
     """Rename a task."""
-    t = _lib(ctx).rename(old, new)
+    t = _lib(ctx, write=True).rename(old, new)
     typer.echo(f"renamed {old} -> {t.name}")
 
 
 @tasks_app.command("remove")
 def remove(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Task name.")]) -> None:
     """Remove a task (recoverable with `restore`)."""
-    _lib(ctx).remove(name)
+    _lib(ctx, write=True).remove(name)
     typer.echo(f"removed {name} (bring it back with: falconlfd tasks {ctx.obj['lib']} restore {name!r})")
 
 
@@ -129,7 +134,7 @@ def restore(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Remove
             as_name: Annotated[str | None, typer.Option("--as", help="Restore under another name.")] = None
             ) -> None:
     """Bring back a removed task."""
-    t = _lib(ctx).restore(name, as_name=as_name)
+    t = _lib(ctx, write=True).restore(name, as_name=as_name)
     typer.echo(f"restored {t.name}")
 
 
@@ -137,7 +142,7 @@ def restore(ctx: typer.Context, name: Annotated[str, typer.Argument(help="Remove
 def purge(ctx: typer.Context,
           yes: Annotated[bool, typer.Option("--yes", help="Do not ask.")] = False) -> None:
     """Delete the removed tasks and their files for good."""
-    lib = _lib(ctx)
+    lib = _lib(ctx, write=True)
     n = len(lib.tasks(removed=True))
     if n and not yes:
         typer.confirm(f"Delete {n} removed task(s) for good?", abort=True)
