@@ -15,18 +15,14 @@ import typer
 from . import app
 from ._common import Force, bounded, caps, check_outputs, same_file
 
-
-def _box() -> str:
-    from ..kinematics import WORKSPACE_BOX
-
-    return ", ".join(f"{a} {lo:g} to {hi:g}" for a, (lo, hi) in zip("xyz", WORKSPACE_BOX, strict=True))
+#: A coordinate beyond this (m) is a typo, refused as typed before any file is read (the
+#: Falcon reaches about 0.06 m from its middle; the fit itself says how far a nearer point is out).
+MAX_COORD = 1.0
 
 
 def _point(text: str, option: str):
-    """``X,Y,Z`` in metres, each coordinate within the Falcon's workspace box (refused before any
-    file is read: a point outside can never be reached, and huge values overflow the fit)."""
-    from ..kinematics import WORKSPACE_BOX
-
+    """``X,Y,Z`` in metres, each coordinate at most :data:`MAX_COORD` from zero (refused before any
+    file is read: huge values overflowed the fit)."""
     parts = [p.strip() for p in text.split(",")]
     try:
         vals = [float(p) for p in parts]
@@ -35,10 +31,11 @@ def _point(text: str, option: str):
     if len(vals) != 3 or not all(v == v and abs(v) != float("inf") for v in vals):
         raise typer.BadParameter(f"{text!r} is not three numbers X,Y,Z in metres "
                                  "(for example 0.01,0.02,0.12)", param_hint=option)
-    for axis, v, (lo, hi) in zip("xyz", vals, WORKSPACE_BOX, strict=True):
-        if not lo <= v <= hi:
-            raise typer.BadParameter(f"{text!r}: {axis} = {v:g} m is outside the Falcon's workspace "
-                                     f"({_box()} m)", param_hint=option)
+    for axis, v in zip("xyz", vals, strict=True):
+        if abs(v) > MAX_COORD:
+            raise typer.BadParameter(f"{text!r}: {axis} = {v:g} m is beyond {MAX_COORD:g} m; the Falcon's "
+                                     "workspace is x -0.06 to 0.06, y -0.065 to 0.065, z 0.055 to 0.185 m",
+                                     param_hint=option)
     return vals
 
 
@@ -55,8 +52,8 @@ def _limits(mode_speed):
 @app.command()
 def retarget(
     traj: Annotated[pathlib.Path, typer.Argument(help="Trajectory file (HDF5) of the demonstrated task.")],
-    start: Annotated[str, typer.Option(help="New start X,Y,Z (m), within the workspace (x -0.06 to 0.06, "
-                                 "y -0.065 to 0.065, z 0.055 to 0.185).")],
+    start: Annotated[str, typer.Option(help="New start X,Y,Z (m), each at most 1 m from 0 (the workspace: "
+                                 "x -0.06 to 0.06, y -0.065 to 0.065, z 0.055 to 0.185).")],
     goal: Annotated[str, typer.Option(
         help="New goal X,Y,Z (m); equal to --start for a pick-and-return loop.")],
     output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Trajectory file to write.")],
