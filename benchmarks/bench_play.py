@@ -12,8 +12,10 @@ run rows (the plant's true position):
   the direction of motion (0 when it never passes it).
 
 Target (issue 11): at rest within 0.3 s, overshoot under 1 mm. Baseline in the same run: the
-shortest stop time the engine accepts (0.05 s), an abrupt stop. The reference's ramp lasts
-the stop time less ``RAMP_MARGIN`` (0.1 s), the time left for the controller's lag.
+shortest stop time the engine accepts (0.05 s), an abrupt stop. The reference's stopping ramp
+(a quintic of the time scale) lasts ``STOP_RAMP_SHARE`` of the stop time (0.1 s of 0.3 s),
+the rest being the controller's to bring the grip to rest; the start's ramp lasts the stop
+time less ``RAMP_MARGIN``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "src"))
 from _harness import Row
 from falconlfd.geometry import HOME
 from falconlfd.play import Item, PlaySession, load_session_log
-from falconlfd.play.engine import RAMP_MARGIN
+from falconlfd.play.engine import RAMP_MARGIN, STOP_RAMP_SHARE
 from falconlfd.play.inputs import ScriptInput
 from falconlfd.trajectory import minimum_jerk_trajectory
 
@@ -116,7 +118,7 @@ def run() -> list[Row]:
                     f"abrupt (0.05 s ramp): {base['at_rest']:.3f} s", "< 0.3 s",
                     "met" if f["at_rest"] < 0.3 else "NOT met"),
                 Row("play", f"stop: reference still after release ({label})", f["reference_stop"], "s",
-                    f"abrupt: {base['reference_stop']:.3f} s", "= 0.3 s - RAMP_MARGIN", ""),
+                    f"abrupt: {base['reference_stop']:.3f} s", f"= {STOP_RAMP_SHARE:.3g} x 0.3 s", ""),
                 Row("play", f"stop: distance after release ({label})", f["distance"] * 1e3, "mm",
                     f"abrupt: {base['distance'] * 1e3:.2f} mm", "", ""),
                 Row("play", f"stop: overshoot past the hold point ({label})", f["overshoot"] * 1e3, "mm",

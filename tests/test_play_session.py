@@ -120,6 +120,30 @@ def test_momentary_release_stops_within_the_stop_time_and_resumes_from_there(tra
     assert np.max(np.linalg.norm(x - x[-1], axis=1)) < 1e-3
 
 
+def test_a_release_at_speed_comes_to_rest_within_the_stop_time_without_overshoot(tmp_path):
+    # the fast case of benchmarks/bench_play.py: a 60 mm reach in 0.6 s, released at its peak
+    # speed (about 180 mm/s); virtual time, so the figures are the same on any machine
+    fast = minimum_jerk_trajectory(P0, P0 + np.array([0.06, 0.0, 0.0]), 0.6, rate=1000.0)
+    t_rel = 0.5 + 0.2 + 0.3 - 0.1  # press + start ramp (0.2 s) + half the reach - the ramp's lag
+    summary, _ = play([Item.whole("reach", fast)], [(0.5, 1, "press"), (t_rel, 1, "release")], tmp_path,
+                      until_time=t_rel + 1.5)
+    runs = load_session_log(tmp_path / "log" / "session.h5", runs=True)["runs"]
+    t, x, v = runs["plant_t"], runs["truth_x"], runs["truth_v"]
+    k = int(np.flatnonzero(t >= t_rel)[0])
+    assert np.linalg.norm(v[k]) > 0.17  # released at speed
+    u = runs["xd_d"][k] / np.linalg.norm(runs["xd_d"][k])
+    k_ref = k + int(np.flatnonzero(np.linalg.norm(runs["xd_d"][k:], axis=1) == 0.0)[0])
+    assert t[k_ref] - t_rel <= 0.1 + 0.002  # the reference stands still after the stop's ramp
+    x_hold = runs["x_d"][k_ref]
+    # at rest within the stop time (0.3 s): from then on within 0.2 mm of where it ends, under 2 mm/s
+    after = t >= t_rel + 0.3
+    assert np.max(np.linalg.norm(x[after] - x[-1], axis=1)) < 2e-4
+    assert np.max(np.linalg.norm(v[after], axis=1)) < 2e-3
+    # no overshoot beyond 1 mm past the point where the reference stopped, along the motion
+    assert np.max((x[k:] - x_hold) @ u) < 1e-3
+    assert not summary["tasks"][0]["completed"]
+
+
 def test_spasm_double_presses_are_locked_out(traj, tmp_path):
     rows = [(0.2, 1, "press"), (0.5, 1, "release"), (0.6, 1, "press"), (0.65, 1, "release"),
             (3.0, 1, "press"), (3.1, 1, "release"), (3.2, 1, "press"), (3.25, 1, "release")]
@@ -221,7 +245,8 @@ def test_approach_payload_carry_over_and_leds(traj, back, tmp_path):
     k = np.arange(len(leds)) + 1  # step k carries the command of cycle k - 1
     assert leds[(k > 10) & (k < 150)].tolist() == [LED_GREEN] * 139  # ready
     assert np.all(leds[(k > 400) & (k < 900)] == LED_BLUE)  # moving
-    assert np.all(leds[(k > 5010) & (k < 6150)] == LED_RED)  # stopping, then stopped for 1 s
+    # stopping (the stop's ramp: a third of the 0.3 s stop time), then stopped for 1 s
+    assert np.all(leds[(k > 5010) & (k < 6090)] == LED_RED)
     assert np.all(leds[(k > 6400) & (k < 6900)] == LED_GREEN)  # ready again
     assert t2["cause"] == "stop from script:ev.csv" and not t2["completed"]
 

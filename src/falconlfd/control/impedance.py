@@ -143,7 +143,10 @@ class ImpedanceController(TrackingController):
     blend_time : float
         Duration (s) of the ramp of :math:`\\alpha` between the laws.
     pause_time : float
-        Duration (s) of the replay's ramp to a stop (and back) through the time scale.
+        Duration (s) of the replay's ramp to a stop (and back) through the time scale. 0.1 s:
+        the time scale's quintic ramp over 0.1 s has the peak rate of change (1.875 / 0.1 s) of
+        the earlier cubic over 0.08 s (1.5 / 0.08 s), so the reference's acceleration on
+        resuming mid-path, and the estimate's transient after it, stay as they were.
     **options
         The adaptive law's options (:class:`~falconlfd.control.TrackingController`).
 
@@ -165,7 +168,7 @@ class ImpedanceController(TrackingController):
                  contact_stiffness: float = 100.0, contact_damping: float = 10.0,
                  contact_deviation: float = 0.002, release_deviation: float = 0.001,
                  detect_time: float = 0.01, release_time: float = 0.1, blend_time: float = 0.08,
-                 pause_time: float = 0.08, soften: bool = True, **options) -> None:
+                 pause_time: float = 0.1, soften: bool = True, **options) -> None:
         super().__init__(params, **options)
         for name, val in (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
                           ("release_deviation", release_deviation), ("blend_time", blend_time),

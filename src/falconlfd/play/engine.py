@@ -6,10 +6,13 @@ through the filters (:mod:`~falconlfd.play.filters`) and the access mode
 task runs, the hold point (the robot keeps the toy where the last task left it); during a
 task, the task's motion through a :class:`~falconlfd.timescale.TimeScale` whose named
 holds pause it (``"pause"``: a release in momentary), stop it (``"stop"``: the separate
-stop, the session ending) or end a segment at rest (``"end"``). Every ramp of the time
-scale lasts the *stop time* less :data:`RAMP_MARGIN` (the time the controller needs to
-bring the grip itself to rest): the robot stops within the stop time, smoothly, and
-resumes from where it held.
+stop, the session ending) or end a segment at rest (``"end"``). A pause or a stop ramps the
+time scale to zero in :data:`STOP_RAMP_SHARE` of the *stop time* (a jerk-continuous quintic,
+:mod:`~falconlfd.timescale`), leaving the rest of the stop time to the controller, which
+needs it to bring the grip itself to rest against the sticking friction: the robot, not
+only its reference, is at rest within the stop time, without overshoot. A start, a resume
+and the planned end of a segment ramp more gently, over the stop time less
+:data:`RAMP_MARGIN`: the robot resumes smoothly from where it held.
 
 Motion starts only from rest: a start is refused unless the engine is ready (no task) and
 the grip's speed is under ``rest_speed``; a task whose start is more than
@@ -51,15 +54,19 @@ from .events import Command, Decision, InputEvent
 from .filters import FilterBank
 from .modes import Mode
 
-__all__ = ["Item", "PlayEngine", "SessionClock", "STATUSES", "RAMP_MARGIN", "led_for_item"]
+__all__ = ["Item", "PlayEngine", "SessionClock", "STATUSES", "RAMP_MARGIN", "STOP_RAMP_SHARE", "led_for_item"]
 
-#: Time (s) the stop's ramp leaves for the controller to bring the grip itself to rest: the
-#: time scale reaches zero ``RAMP_MARGIN`` before the stop time, so the robot (not only its
-#: reference) is at rest within it. Measured (benchmarks/bench_play.py): at rest 0.26-0.29 s
-#: after a release at 110-185 mm/s on the simulator and the MuJoCo plant, but 0.32 s for a
-#: release at 180 mm/s on the simulator; a larger margin (0.12 s) made that case slower (a
-#: harder deceleration, a longer settling of the tracking error), not faster.
+#: Ramps that start or resume motion, and the planned ramp to rest at a segment's end, last
+#: the stop time less ``RAMP_MARGIN`` (s).
 RAMP_MARGIN = 0.1
+#: Share of the stop time the ramp of a pause or a stop lasts (at least 0.05 s); the rest of
+#: the stop time is the controller's, to bring the grip to rest. Measured with the quintic
+#: ramp (benchmarks/bench_play.py, stop time 0.3 s, releases at 105-195 mm/s on the
+#: simulator and the MuJoCo plant): a 0.2 s ramp left the grip creeping (stuck short of the
+#: hold point by up to 0.5 mm, then pushed on) until 0.30-0.37 s on the simulator, and
+#: 0.125-0.15 s ramps did not do better (0.28-0.40 s); 0.1 s (a third) brought every case to
+#: rest in 0.11-0.25 s with at most 0.03 mm overshoot.
+STOP_RAMP_SHARE = 1.0 / 3.0
 #: Engine statuses (what a mode and the app see); "starting" while the robot settles at the
 #: session's start (no task starts then).
 STATUSES = ("starting", "ready", "moving", "paused", "stopping")
@@ -178,8 +185,9 @@ class PlayEngine:
         The plant's control period (s).
     clock : SessionClock
     stop_time : float
-        A stop is complete within it (s): every ramp of the time scale lasts
-        ``stop_time - RAMP_MARGIN`` (at least 0.05 s).
+        A stop is complete within it (s): a pause's or a stop's ramp of the time scale lasts
+        ``STOP_RAMP_SHARE * stop_time``, a start's or a resume's ``stop_time - RAMP_MARGIN``
+        (each at least 0.05 s).
     approach_speed : float
         Peak speed of an approach (m/s).
     approach_gap : float
@@ -217,7 +225,8 @@ class PlayEngine:
         self.dt = float(dt)
         self.clock = clock
         self.stop_time = float(stop_time)
-        self.ramp = max(0.05, self.stop_time - RAMP_MARGIN)  # every ramp of the time scale
+        self.ramp = max(0.05, self.stop_time - RAMP_MARGIN)  # start, resume, a segment's end
+        self.stop_ramp = max(0.05, STOP_RAMP_SHARE * self.stop_time)  # pause, stop
         self.approach_speed = float(approach_speed)
         self.approach_gap = float(approach_gap)
         self.rest_speed = float(rest_speed)
@@ -410,7 +419,7 @@ class PlayEngine:
         if c.kind == "pause":
             if run is None or self.status == "stopping":
                 return f"ignored: {self.status}"
-            run.ts.hold("pause")
+            run.ts.hold("pause", self.stop_ramp)
             self.status = "paused"  # slowing to a hold within the stop time, then held
             return "pause"
         if c.kind == "resume":
@@ -424,7 +433,7 @@ class PlayEngine:
                 self._stopped_until = t + 1.0
                 return "stop (nothing moving)"
             if self.status != "stopping":
-                run.ts.hold("stop")
+                run.ts.hold("stop", self.stop_ramp)
                 run.stop_cause = c.cause
                 self.status = "stopping"
             return "stop"
@@ -485,7 +494,7 @@ class PlayEngine:
             self._end_run(run, t, completed=self.status != "stopping" or ts.tau >= run.item.t1)
             return
         elif run.end_ramp and "end" not in ts.holds and ts.sigma > 0:
-            if run.item.t1 - ts.tau <= 0.5 * ts.sigma * self.ramp + ts.sigma * self.dt:
+            if run.item.t1 - ts.tau <= ts.stop_distance() + ts.sigma * self.dt:
                 ts.hold("end")
         if self.status == "stopping" and ts.sigma == 0.0:
             self._end_run(run, t, completed=False)
