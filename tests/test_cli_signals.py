@@ -146,3 +146,49 @@ def test_a_signal_during_any_command_exits_with_its_code(tmp_path, capsys, monke
     err = capsys.readouterr().err
     assert f"interrupted ({name}); files are written whole or not at all" in err
     assert not list(tmp_path.iterdir())
+
+
+def _signal_in_the_exit_path(monkeypatch, sig):
+    """Send ``sig`` to this process from inside the run's exit path (the log's trim), once: a
+    second Ctrl-C, or the copy ``timeout`` sends to the process group, lands there."""
+    import os
+
+    from falconlfd.loop import runlog
+
+    original = runlog.RunLog._trim
+    sent = []
+
+    def trim(self):
+        if not sent:
+            sent.append(sig)
+            os.kill(os.getpid(), sig)
+        return original(self)
+
+    monkeypatch.setattr(runlog.RunLog, "_trim", trim)
+    return sent
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_in_the_exit_path_of_record_keeps_the_demonstration_and_the_run_log(tmp_path, capsys,
+                                                                                     monkeypatch, sig, code):
+    """It cut the exit path short: the demonstration stayed a journal (to recover by hand) and
+    the run log was lost."""
+    demo, log = tmp_path / "d.h5", tmp_path / "l.h5"
+    sent = _signal_in_the_exit_path(monkeypatch, sig)
+    got = main(["record", "--device", "emulated", "-o", str(demo), "--log", str(log), "--button", "0",
+                "--duration", "1", "--no-status"])
+    err = capsys.readouterr().err
+    assert sent and got == code, err
+    assert f"samples so far in {demo}" in err and "the run log so far" in err
+    assert load_demonstration(demo).n_samples > 100 and not journal_path_for(demo).exists()
+    assert RunLog.load(log).meta["stop_reason"] == "interrupted"
+
+
+def test_a_signal_in_the_exit_path_of_replay_keeps_the_run_log(long_traj, tmp_path, capsys, monkeypatch):
+    out_log = tmp_path / "r.h5"
+    sent = _signal_in_the_exit_path(monkeypatch, signal.SIGINT)
+    got = main(["replay", str(long_traj), "--device", "sim", "-o", str(out_log), "--no-status"])
+    err = capsys.readouterr().err
+    assert sent and got == 130, err
+    assert "the run log so far (" in err
+    assert RunLog.load(out_log).meta["stop_reason"] == "interrupted"

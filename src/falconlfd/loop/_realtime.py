@@ -92,6 +92,32 @@ def _terminate_as_interrupt(meta: dict) -> Iterator[None]:
                 signal.signal(sig, old)
 
 
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[list[str]]:
+    """While a run's exit path writes zero torque, trims the log and closes the recording,
+    a further Ctrl-C, SIGTERM or SIGHUP (a second press, or the same signal sent to the
+    process group as well, as ``timeout`` does) is noted instead of raised, so it cannot
+    cut the exit path short and lose the run log or the demonstration. Yields the names of
+    the signals noted (main thread only; elsewhere nothing is deferred)."""
+    noted: list[str] = []
+    installed = {}
+    if threading.current_thread() is threading.main_thread():
+        def note(signum, frame):
+            noted.append(signal.Signals(signum).name)
+
+        for sig in (signal.SIGINT, getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)):
+            if sig is None:
+                continue
+            with contextlib.suppress(ValueError, OSError):
+                installed[sig] = signal.signal(sig, note)
+    try:
+        yield noted
+    finally:
+        for sig, old in installed.items():
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, old)
+
+
 class _Pacer:
     """Holds the schedule: cycle ``k`` is due at ``t0 + k dt``; ``wait()`` returns at the
     next deadline (real time) or at once (virtual time).

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import InputError
 from ..plant import LED_BLUE, LED_GREEN, Plant, PlantError
 from ..trajectory import minimum_jerk
-from ._realtime import SPIN, _Pacer, _realtime_context, _terminate_as_interrupt
+from ._realtime import SPIN, _Pacer, _realtime_context, _signals_deferred, _terminate_as_interrupt
 from ._run import (
     _as_stop,
     _check_homed,
@@ -262,9 +262,22 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                             PHASE_APPROACH if k < n_app else PHASE_TRAJECTORY)
             raise
         finally:
-            link.totals(log.meta)
-            run.finish(exc_out)
+            with _signals_deferred() as noted:  # a second signal must not cut the exit path short
+                link.totals(log.meta)
+                run.finish(exc_out)
+            _raise_noted(noted, exc_out, log)
     return log
+
+
+def _raise_noted(noted: list[str], exc_out: BaseException | None, log) -> None:
+    """A signal noted during a run's exit path: when the run had ended by itself, it is an
+    interruption all the same (with the run log, like one during the run); when the run was
+    already ending by an exception, that exception goes on."""
+    if noted and exc_out is None:
+        exc = KeyboardInterrupt() if noted[0] == "SIGINT" else KeyboardInterrupt(f"signal {noted[0]}")
+        exc.run_log = log  # type: ignore[attr-defined]
+        log.meta["stop_reason"] = "interrupted"
+        raise exc
 
 
 # --------------------------------------------------------------------------------------
@@ -451,18 +464,20 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                             PHASE_RECORDING if recording else PHASE_WAITING)
             raise
         finally:
-            link.totals(log.meta)
-            run.finish(exc_out)
-            close_err = None
-            try:
-                demo = recorder.close()
-            except Exception as exc:
-                close_err = exc
+            with _signals_deferred() as noted:  # a second signal must not lose the log or the recording
+                link.totals(log.meta)
+                run.finish(exc_out)
+                close_err = None
+                try:
+                    demo = recorder.close()
+                except Exception as exc:
+                    close_err = exc
             if close_err is not None:
                 if exc_out is None:
                     with contextlib.suppress(Exception):
                         close_err.run_log = log  # type: ignore[attr-defined]  # the run itself went well
                     raise close_err
                 exc_out.add_note(f"closing the recorder also failed: {close_err}")
+            _raise_noted(noted, exc_out, log)
     log.meta["samples"] = samples
     return Recording(demo, log, samples, run.stop_reason)
