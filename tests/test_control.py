@@ -236,9 +236,8 @@ def test_toy_added_at_rest_holds_says_uncertain_and_resolves_once_moving():
     assert not np.any(f[(t > 1.5) & (t < 3.0)] & 12)  # never at a bound
     moving = (t > 2.1) & (t < 3.3)
     assert not np.any(f[moving] & UNC)  # resolved once the grip had moved for resolve_time
-    # and the toy is known: measured 66.1 g (65.7 without the noise monitor; 10 % of 60 g). The
-    # raw error rate in the torque (no shaking) left it 0.1-0.4 g further off than the filtered one
-    assert abs(g[-1] - 60.0) < 7.0
+    # and the toy is known: measured 62.9 g
+    assert abs(g[-1] - 60.0) < 6.0
     assert f[-1] & UNC  # resting again at the end: flagged, since a toy could change unseen
 
 
@@ -257,9 +256,9 @@ def test_noise_monitor_keeps_torque_and_estimate_usable_under_one_tick_noise():
             r = sim.step(tau)
         res[monitor] = (np.sqrt(np.mean(np.diff(np.array(taus), axis=0) ** 2)), c.state.payload_g,
                         c.noise_ticks_estimate)
-    # torque change per step, counts RMS: measured 67 with the monitor, about 2,000 without
+    # torque change per step, counts RMS: measured 69 with the monitor, about 2,000 without
     assert res[True][0] < 200.0 < res[False][0]
-    assert abs(res[True][1] - 40.0) < 8.0  # measured 34.7 g
+    assert abs(res[True][1] - 40.0) < 6.0  # measured 38.1 g
     assert 0.7 < res[True][2] < 1.3  # the monitor's estimate of the 1 tick RMS
     assert res[False][2] == 0.0
 

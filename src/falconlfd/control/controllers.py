@@ -13,8 +13,8 @@ Gains and their justification (docs/control.md has the full argument):
 * The estimate's range follows from the device (:mod:`falconlfd.control.payload`): from
   no toy (less a 10 g slack) up to the heaviest toy the torque limit holds with a margin,
   ``m_bar = m + max toy``; the estimate starts at no toy. ``k`` is scaled with ``m_bar``
-  so that the mass adapts exactly as fast as with the paper's ``k = 500`` at
-  ``m_bar = 2 m = 972`` (``m_bar^2 / k`` is the mass's adaptation gain).
+  so that the mass adapts :data:`MASS_GAIN_FACTOR` times as fast as with the paper's
+  ``k = 500`` at ``m_bar = 2 m = 972`` (``m_bar^2 / k`` is the mass's adaptation gain).
 * Noise and rest (docs/control.md): the error rate that drives the feedforward's
   ``-Lambda e_dot`` and the adaptation is low-passed (:data:`DEFAULT_RATE_FILTER_HZ`); the
   adaptation holds while the reference rests and flags the estimate uncertain when the
@@ -88,13 +88,17 @@ DEFAULT_REST_SPEED = 0.002
 #: Seconds of motion after which an estimate flagged uncertain at rest is trusted again.
 DEFAULT_RESOLVE_TIME = 0.5
 #: Share of the adaptation gain while an estimate flagged uncertain at rest is resolved.
-RESOLVE_GAIN = 0.4
+RESOLVE_GAIN = 0.1  # of the default gain: 0.4 of the paper's, as before the gain was raised
 #: Seconds of rest after which the estimate is flagged uncertain (a toy may change unseen).
 SETTLE_TIME = 0.3
 #: Position error (m) at rest that means the grip was pushed off: a payload change for sure.
 PUSHED_OFF = 2.0e-4
 #: The mass's adaptation gain m_bar^2 / k of the paper's k = 500 at m_bar = 2 x 486.
 PAPER_MASS_GAIN = 972.0 ** 2 / 500.0
+#: The default mass adaptation gain is this many times the paper's: at the paper's rate a
+#: 150 g toy left 0.86 mm RMS and 3.7 mm max on the paper's experiment; 4 times as fast,
+#: 0.37 mm and 2.1 mm, with the 40 g toy 0.13 mm RMS (docs/control.md).
+MASS_GAIN_FACTOR = 4.0
 #: Bits of ControllerState.payload_flags (and the run log's payload_flags column).
 FLAG_HOLDING, FLAG_UNCERTAIN, FLAG_AT_LOWER, FLAG_AT_UPPER = 1, 2, 4, 8
 #: Names accepted by :func:`make_controller`.
@@ -193,7 +197,8 @@ class TrackingController(_Measured):
         Diagonal of K_d: Cartesian force per unit of s (count s/m^2 in the model's units).
     k : float, optional
         Adaptation constant of the Lyapunov function (larger is slower); default
-        ``m_bar**2 / PAPER_MASS_GAIN`` (the paper's k = 500 at m_bar = 972).
+        ``m_bar**2 / (MASS_GAIN_FACTOR * PAPER_MASS_GAIN)`` (4 times the mass adaptation
+        gain of the paper's k = 500 at m_bar = 972).
     gamma0 : float, optional
         Initial payload estimate gamma_hat(0) in [gamma_lo, 1]; default no toy,
         ``params.m / m_bar``.
@@ -269,7 +274,7 @@ class TrackingController(_Measured):
             raise InputError(f"min_toy_grams must be a number of grams <= 0, got {min_toy_grams!r}")
         self.gamma_lo = max(0.0, (params.m + min_toy_grams / GRAMS_PER_MASS_UNIT) / self.m_bar)
         if k is None:
-            k = self.m_bar ** 2 / PAPER_MASS_GAIN
+            k = self.m_bar ** 2 / (MASS_GAIN_FACTOR * PAPER_MASS_GAIN)
         if not (k > 0 and math.isfinite(k)):
             raise InputError(f"adaptation constant k must be positive, got {k!r}")
         if gamma0 is None:
