@@ -27,8 +27,9 @@ def test_free_of_contact_it_is_the_adaptive_law(reach):
     logs = []
     for name in ("adaptive", "impedance"):
         ts = TimeScale()
+        # the impedance mode adapts at the paper's rate (docs/control.md): the same gains here
         ctl = ImpedanceController.for_task(reach, time_scale=ts) if name == "impedance" \
-            else make_controller("adaptive")
+            else make_controller("adaptive", mass_gain_factor=1.0)
         sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 0.5, 1.5), start=reach.start)
         logs.append((ctl, run_replay(sim, ctl, reach, settle=0.2, time_scale=ts)))
     (_, plain), (imp, log) = logs

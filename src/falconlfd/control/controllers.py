@@ -197,8 +197,10 @@ class TrackingController(_Measured):
         Diagonal of K_d: Cartesian force per unit of s (count s/m^2 in the model's units).
     k : float, optional
         Adaptation constant of the Lyapunov function (larger is slower); default
-        ``m_bar**2 / (MASS_GAIN_FACTOR * PAPER_MASS_GAIN)`` (4 times the mass adaptation
-        gain of the paper's k = 500 at m_bar = 972).
+        ``m_bar**2 / (mass_gain_factor * PAPER_MASS_GAIN)`` (by default 4 times the mass
+        adaptation gain of the paper's k = 500 at m_bar = 972).
+    mass_gain_factor : float
+        The default k's mass adaptation gain relative to the paper's (ignored when k is given).
     gamma0 : float, optional
         Initial payload estimate gamma_hat(0) in [gamma_lo, 1]; default no toy,
         ``params.m / m_bar``.
@@ -253,7 +255,8 @@ class TrackingController(_Measured):
                  adapt: bool = True, max_toy_grams: float | None = None,
                  min_toy_grams: float = DEFAULT_MIN_TOY_GRAMS, torque_limit: float = DEFAULT_TORQUE_LIMIT,
                  points=None, rate_filter_hz: float = DEFAULT_RATE_FILTER_HZ, noise_monitor: bool = True,
-                 rest_speed: float = DEFAULT_REST_SPEED, resolve_time: float = DEFAULT_RESOLVE_TIME,
+                 rest_speed: float = DEFAULT_REST_SPEED, mass_gain_factor: float = MASS_GAIN_FACTOR,
+                 resolve_time: float = DEFAULT_RESOLVE_TIME,
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
                  friction_eps: float = 0.05, friction_correction_eps: float | None = 0.1,
                  estimator: str | VelocityEstimator = "foaw", dt: float = 0.001,
@@ -274,7 +277,9 @@ class TrackingController(_Measured):
             raise InputError(f"min_toy_grams must be a number of grams <= 0, got {min_toy_grams!r}")
         self.gamma_lo = max(0.0, (params.m + min_toy_grams / GRAMS_PER_MASS_UNIT) / self.m_bar)
         if k is None:
-            k = self.m_bar ** 2 / (MASS_GAIN_FACTOR * PAPER_MASS_GAIN)
+            if not (math.isfinite(mass_gain_factor) and mass_gain_factor > 0):
+                raise InputError(f"mass_gain_factor must be positive, got {mass_gain_factor!r}")
+            k = self.m_bar ** 2 / (mass_gain_factor * PAPER_MASS_GAIN)
         if not (k > 0 and math.isfinite(k)):
             raise InputError(f"adaptation constant k must be positive, got {k!r}")
         if gamma0 is None:

@@ -169,6 +169,9 @@ class ImpedanceController(TrackingController):
                  contact_deviation: float = 0.002, release_deviation: float = 0.001,
                  detect_time: float = 0.01, release_time: float = 0.1, blend_time: float = 0.08,
                  pause_time: float = 0.1, soften: bool = True, **options) -> None:
+        # the paper's adaptation rate: at the tracking law's 4 x, the push into a wall is read as
+        # mass before the pause freezes the estimate (contact force peak 2.16 N instead of < 2 N)
+        options.setdefault("mass_gain_factor", 1.0)
         super().__init__(params, **options)
         for name, val in (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
                           ("release_deviation", release_deviation), ("blend_time", blend_time),
