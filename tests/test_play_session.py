@@ -491,3 +491,30 @@ def test_cli_play_interrupted_exits_with_the_signal_code(library, tmp_path, caps
         assert "session log" in capsys.readouterr().out
     else:  # the signal came before the loop started: said so, by play or by the entry point
         assert "before the session started" in text or "files are written whole or not at all" in text
+
+
+def test_public_end_and_the_running_tasks_log(traj, tmp_path):
+    # the app's live view and its "end session" go through these two, never the engine
+    from falconlfd.loop import RunLog
+
+    back = minimum_jerk_trajectory(P1, P0, 20.0, rate=1000.0)  # long: stopped long before its end
+    s = PlaySession(items=[Item.whole("reach", traj), Item.whole("back", back)], device="sim",
+                    realtime=True, mode="timed", inputs=[])
+    assert s.current_run_log() is None  # not started
+    sub = s.subscribe(10_000)
+    s.start()
+    logs, seen, started = [], [], False
+    for m in sub:
+        seen.append(m)
+        if m["type"] == "state" and m["status"] == "ready" and not started:
+            started = True
+            s.start_task("back")
+        if m["type"] == "task_start":
+            logs.append(s.current_run_log())
+            s.end("ended by the test")
+    assert len(logs) == 1 and isinstance(logs[0], RunLog) and logs[0].n > 0
+    assert s.current_run_log() is None  # the session is over
+    ends = [m for m in seen if m["type"] == "task_end"]
+    assert len(ends) == 1 and not ends[0]["completed"]
+    assert seen[-1]["type"] == "ended" and "ended by the test" in seen[-1]["end_cause"]
+    s.end()  # after the end: a no-op

@@ -220,8 +220,8 @@ class PlayActivity(Activity):
 
     def end(self) -> None:
         """End the session (a running task is stopped first); returns at once."""
-        if self.session.running and self.session.engine is not None:
-            self.session.engine.request_quit("ended by the helper")
+        if self.session.running:
+            self.session.end("ended by the helper")
 
     # ---- the live view ---------------------------------------------------------------------
     def state_name(self) -> str:
@@ -237,11 +237,9 @@ class PlayActivity(Activity):
 
     def frame(self) -> dict[str, Any] | None:
         """New points of the task under way (its run log), else the held position."""
-        eng = self.session.engine
-        run = getattr(eng, "run", None) if eng is not None else None
+        log = self.session.current_run_log()
         out = None
-        if run is not None:
-            log = run.log
+        if log is not None:
             if self.reader is None or self.reader.log is not log:
                 self.reader = LogReader(log, self.station.nominal_mass, time_column="wall")
                 self.log = log

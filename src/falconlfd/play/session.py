@@ -598,6 +598,15 @@ class PlaySession:
             self.engine.request_quit("closed by the helper")
         return self.wait(timeout)
 
+    def end(self, cause: str = "ended by the helper") -> None:
+        """Ask the session to end (a running task is stopped first); returns at once.
+
+        Safe from any thread; :meth:`wait` then gives the summary. A no-op once the session
+        has ended or before it was started.
+        """
+        if self.engine is not None and not self._done.is_set():
+            self.engine.request_quit(cause)
+
     def wait(self, timeout: float | None = None) -> dict:
         """Wait for the session to end (``until`` reached or :meth:`close`); the summary."""
         if not self._started:
@@ -630,6 +639,16 @@ class PlaySession:
         if self.engine is None:
             return {"status": "not started"}
         return dict(self.engine.snapshot)
+
+    def current_run_log(self):
+        """The run log of the task under way, or None between tasks.
+
+        For live views (the helper's app): the loop fills it row by row; readers only read
+        rows below its ``n`` (a :class:`~falconlfd.loop.RunLog`), never write to it.
+        """
+        eng = self.engine
+        run = getattr(eng, "run", None) if eng is not None else None
+        return None if run is None else run.log
 
     def subscribe(self, maxsize: int = 256) -> Subscription:
         """A new :class:`Subscription` to the published messages."""
