@@ -1,5 +1,6 @@
 # Two commands on a fresh machine: `make demo` and `make test`. Each creates .venv and
-# installs the package (with the fast, plot, usb, mujoco, study, app and test extras) into it by itself.
+# installs the package (with the fast, plot, usb, mujoco, study, app, lsl, switch, primitives
+# and test extras) into it by itself.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -11,7 +12,7 @@ OUT ?= out/paper
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,primitives,test]'
+	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,switch,primitives,test]'
 	touch $(STAMP)
 
 install: $(STAMP) browser

@@ -306,3 +306,54 @@ def test_lsl_timestamps_are_mapped_to_session_time():
     # the event keeps the sender's time: earlier than its arrival, by the 0.25 s (to clock noise)
     arrival = time.monotonic() - clock.mono0
     assert got[0].t < arrival
+
+
+def test_key_names_are_python_evdevs():
+    evdev = pytest.importorskip("evdev", reason="python-evdev (the 'switch' extra) is not installed")
+    from falconlfd.play.inputs import _KEYS
+
+    for name, code in _KEYS.items():  # the built-in table (the fallback) agrees with ecodes
+        assert evdev.ecodes.ecodes[name] == code, name
+        assert key_code(name) == code
+    assert key_code("KEY_F20") == evdev.ecodes.KEY_F20  # beyond the table: python-evdev's names
+    assert key_code("btn_dpad_up") == evdev.ecodes.BTN_DPAD_UP
+    with pytest.raises(InputError, match="unknown key or button 'KEY_NOPE'"):
+        key_code("KEY_NOPE")
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/uinput") or not os.access("/dev/uinput", os.W_OK),
+                    reason="no writable /dev/uinput on this machine (the kernel's virtual input devices): "
+                           "python-evdev's InputDevice needs a real evdev node; the record parser is tested "
+                           "through a FIFO instead")
+def test_evdev_through_a_uinput_virtual_device():
+    evdev = pytest.importorskip("evdev", reason="python-evdev (the 'switch' extra) is not installed")
+    from falconlfd.play.engine import SessionClock
+
+    e = evdev.ecodes
+    name = f"falconlfd test switch {uuid.uuid4().hex[:6]}"
+    with evdev.UInput({e.EV_KEY: [e.KEY_SPACE, e.KEY_ENTER, e.KEY_ESC]}, name=name) as ui:
+        deadline = time.monotonic() + TIMEOUT
+        while time.monotonic() < deadline:  # udev makes the node
+            with contextlib.suppress(InputError):
+                inp = EvdevInput(name, grab=True)
+                break
+            time.sleep(0.05)
+        assert inp._dev is not None and inp.name == name  # opened through python-evdev
+        clock = SessionClock(True)
+        clock.start(time.monotonic())
+        inp.open(clock)
+        try:
+            for code, value in [(e.KEY_SPACE, 1), (e.KEY_SPACE, 2), (e.KEY_SPACE, 0), (e.KEY_ENTER, 1),
+                                (e.KEY_ENTER, 0), (e.KEY_ESC, 1)]:
+                ui.write(e.EV_KEY, code, value)
+                ui.syn()
+            got = []
+            while len(got) < 6 and time.monotonic() < deadline:
+                got += inp.poll(0.0)
+                time.sleep(0.01)
+        finally:
+            inp.close()
+    assert [(g.kind, g.switch, g.repeat) for g in got] == [
+        ("press", 1, False), ("press", 1, True), ("release", 1, False), ("press", 2, False),
+        ("release", 2, False), ("stop", 0, False)]
+    assert all(g.source == inp.source for g in got)

@@ -347,6 +347,10 @@ def test_cli_play_and_show(library, tmp_path, capsys):
     (["--controller", "gravity"], "--controller 'gravity': choose one of adaptive, computed_torque, pd"),
     (["--stop-switch", "0"], "--stop-switch"),
     (["--stop-switch", "17"], "--stop-switch"),
+    (["--input", "keyboard", "--no-key-up"],
+     "--no-key-up: momentary (hold to run) needs the switch's release"),
+    (["--input", "keyboard", "--no-key-up", "--mode", "latched", "--acceptance", "0.3"],
+     "--no-key-up: an acceptance time needs the switch's release"),
 ])
 def test_cli_play_errors(library, args, message, capsys):
     base = ["play", str(library), "--no-realtime"]
@@ -354,6 +358,30 @@ def test_cli_play_errors(library, args, message, capsys):
         base += ["--input", "script:nope.csv"] if message != "no such script file" else []
     assert main(base + args) == 2
     assert message in capsys.readouterr().err
+
+
+def test_no_key_up_input_in_latched_mode_toggles_on_each_press(traj, tmp_path):
+    # a switch interface in "no auto release" mode: presses only, never a key-up
+    rows = [(0.2, 1, "press"), (0.6, 1, "press"), (1.5, 1, "press")]
+    summary, msgs = play([Item.whole("reach", traj)], rows, tmp_path, mode="latched", until_tasks=1,
+                         until_time=None, no_key_up=True)
+    assert summary["tasks_completed"] == 1 and summary["notices"] == []
+    d = decisions(msgs)
+    presses = [x for x in d if x[1] == "press"]
+    assert [x[3] for x in presses] == [True, True, True]  # none "already pressed"
+    assert [x[4] for x in presses] == ["start", "pause", "resume"]
+    assert sum(1 for x in d if x[1] == "release" and x[3]) == 3  # each press released with it
+    assert load_session_log(tmp_path / "log" / "session.h5")["meta"]["no_key_up"] is True
+
+
+def test_a_press_with_no_release_in_between_is_reported(traj, tmp_path):
+    notes = []
+    rows = [(0.2, 1, "press"), (0.6, 1, "press")]
+    summary, msgs = play([Item.whole("reach", traj)], rows, tmp_path, until_time=2.0, notify=notes.append)
+    assert summary["filter_reasons"] == {"already pressed": 1}
+    (note,) = summary["notices"]
+    assert "seems to send no key-up" in note and "Momentary (hold to run) cannot work" in note
+    assert notes == [note] and [m["message"] for m in msgs if m["type"] == "notice"] == [note]
 
 
 def test_cli_per_switch_filters_are_used_and_logged(library, tmp_path, capsys):

@@ -139,6 +139,10 @@ def play(
     marker: Annotated[list[str] | None, typer.Option(
         help="lsl: MARKER=ACTION (press[:N], release[:N], stop, task:NAME), e.g. 769=press, 770=release.")]
     = None,
+    no_key_up: Annotated[bool, typer.Option(
+        "--no-key-up", help="The switch interface never sends key-up ('no auto release' mode): each press "
+                            "counts as a press and a release (latched toggles on each press); momentary and "
+                            "--acceptance are refused.")] = False,
     lsl_timeout: Annotated[float, typer.Option(help="lsl: seconds to look for the stream.",
                                                callback=bounded(0.1, 120, "s"))] = 10.0,
     realtime: Annotated[bool, typer.Option(help="sim/mujoco/emulated: run in real time (else virtual time, "
@@ -194,7 +198,8 @@ def play(
         stop_time=stop_time, until_tasks=until_tasks, until_time=until_time, log_dir=log, write_json=as_json,
         force=force, controller=controller, seed=seed, scan_interval=scan_interval, scan_rounds=scan_rounds,
         step_switch=step_switch, select_switch=select_switch, segments=segments, cue=cue, keymap=keymap,
-        markers=markers, lsl_timeout=lsl_timeout, notify=lambda m: typer.echo(m, err=True))
+        markers=markers, lsl_timeout=lsl_timeout, notify=lambda m: typer.echo(m, err=True),
+        no_key_up=no_key_up)
     show = sys.stderr.isatty() if status is None else status
     items = ", ".join(it.name for it in session.items)
     typer.echo(f"play: {items} on {device} ({mode}); inputs: {', '.join(specs)}", err=True)

@@ -202,6 +202,10 @@ class PlayEngine:
         End the session at this session time (s; a running task is stopped first).
     on_start : callable, optional
         ``on_start(item)`` when a task starts (the simulator puts the toy on).
+    no_key_up : bool
+        The switch inputs never send key-up (a switch interface's "no auto release" mode):
+        each press is followed by its release at the same time (so latched toggles on each
+        press); the session refuses momentary mode and acceptance times with it.
     """
 
     def __init__(self, items: list[Item], mode: Mode, filters: FilterBank, inputs: list, *, dt: float,
@@ -209,7 +213,7 @@ class PlayEngine:
                  approach_gap: float = 0.001, rest_speed: float = 0.02,
                  stop_switches: set[int] | frozenset[int] = frozenset(), until_tasks: int | None = None,
                  until_time: float | None = None, on_start=None, snapshot_every: int = 50,
-                 settle: float = 0.15) -> None:
+                 settle: float = 0.15, no_key_up: bool = False) -> None:
         if not items:
             raise InputError("a play session needs at least one task")
         if mode.n_items != len(items):
@@ -234,6 +238,7 @@ class PlayEngine:
         self.until_tasks = until_tasks
         self.until_time = until_time
         self.on_start = on_start
+        self.no_key_up = bool(no_key_up)
         self.snapshot_every = int(snapshot_every)
         #: what the session thread consumes: ("decision", Decision), ("start", dict),
         #: ("end", dict, RunLog), ("highlight", dict), ("end_session", dict)
@@ -341,6 +346,11 @@ class PlayEngine:
                 self._t_events = te
                 for d in self.filters.feed(ev):
                     self._decide(d)
+                if self.no_key_up and ev.kind == "press" and not ev.repeat and not ev.bci:
+                    # an input that never sends key-up: each press is a press and a release
+                    rel = InputEvent(te, "release", ev.switch, ev.source, "no key-up: with the press")
+                    for d in self.filters.feed(rel):
+                        self._decide(d)
         for d in self.filters.tick(t):
             self._decide(d)
         for c in self.mode.tick(t, self.status):

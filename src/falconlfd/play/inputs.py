@@ -17,9 +17,13 @@ thread queued) and ``close()``. :func:`parse_input` makes one from an ``--input`
 ``evdev:PATH_OR_NAME``
     A USB switch interface (or any keyboard, mouse, joystick) read directly from Linux
     evdev (``/dev/input/eventN``, or the device whose name contains NAME), so no window
-    needs focus. ``struct input_event`` records are decoded by :class:`EvdevDecoder`;
-    keys and buttons are mapped to switches (:data:`DEFAULT_KEYMAP`, changed with
-    ``map``); auto-repeat (value 2) never counts.
+    needs focus. Devices are listed, opened, grabbed and read with python-evdev (``evdev``
+    on PyPI, the ``switch`` extra), key and button names are its ``ecodes``; its events go
+    through :class:`EvdevDecoder`, which maps keys and buttons to switches
+    (:data:`DEFAULT_KEYMAP`, changed with ``map``); auto-repeat (value 2) never counts.
+    Without python-evdev, or for a path that is not a character device (a FIFO of raw
+    records: the tests on a machine with no uinput), the decoder reads the raw
+    ``struct input_event`` records itself, and devices are found through sysfs.
 ``joystick[:N]``
     The N-th (from 0) evdev device with joystick or gamepad buttons; button i is switch
     i + 1.
@@ -40,6 +44,7 @@ import math
 import os
 import pathlib
 import select
+import stat
 import struct
 import threading
 import time
@@ -91,11 +96,26 @@ DEFAULT_MARKERS: dict[str, tuple[str, int]] = {"press": ("press", 1), "release":
                                                "stop": ("stop", 0)}
 
 
+def _evdev():
+    """python-evdev (the ``switch`` extra), or None when it is not installed."""
+    try:
+        import evdev
+    except ImportError:
+        return None
+    return evdev
+
+
 def key_code(name: str) -> int:
-    """An evdev key or button code from its name (``KEY_SPACE``, ``BTN_0``...) or number."""
+    """An evdev key or button code from its name (``KEY_SPACE``, ``BTN_0``...: python-evdev's
+    ``ecodes``, or a built-in table of the usual ones without it) or number."""
     text = name.strip().upper()
     with contextlib.suppress(ValueError):
         return int(text, 0)
+    ev = _evdev()
+    if ev is not None and text.startswith(("KEY_", "BTN_")):
+        code = ev.ecodes.ecodes.get(text)
+        if isinstance(code, int):
+            return code
     if text in _KEYS:
         return _KEYS[text]
     if text.startswith("BTN_") and text[4:].isdigit() and int(text[4:]) < 10:
@@ -371,11 +391,19 @@ class EvdevDecoder:
         self._buf = b""
 
     def feed(self, data: bytes) -> list[InputEvent]:
-        """Events in ``data`` (any number of bytes; a partial record waits for the rest)."""
+        """Events in raw ``struct input_event`` records ``data`` (any number of bytes; a
+        partial record waits for the rest): the fallback without python-evdev."""
         buf = self._buf + data
         n = len(buf) // INPUT_EVENT.size
+        out = self.decode(INPUT_EVENT.iter_unpack(buf[: n * INPUT_EVENT.size]))
+        self._buf = buf[n * INPUT_EVENT.size:]
+        return out
+
+    def decode(self, events) -> list[InputEvent]:
+        """Switch events from ``(sec, usec, type, code, value)`` tuples (python-evdev's
+        ``InputEvent`` fields, or unpacked records)."""
         out = []
-        for sec, usec, etype, code, value in INPUT_EVENT.iter_unpack(buf[: n * INPUT_EVENT.size]):
+        for sec, usec, etype, code, value in events:
             if etype != EV_KEY:
                 continue  # EV_SYN, EV_MSC (scan codes), EV_REL... carry no switch edges
             action = self.keymap.get(code)
@@ -393,14 +421,37 @@ class EvdevDecoder:
                 out.append(InputEvent(t, "release", int(action), self.source, detail))
             elif value == 2:
                 out.append(InputEvent(t, "press", int(action), self.source, detail, repeat=True))
-        self._buf = buf[n * INPUT_EVENT.size:]
         return out
 
 
-def list_evdev(root: str = "/sys/class/input", dev: str = "/dev/input") -> list[tuple[str, str, set[int]]]:
+_SYSFS = "/sys/class/input"
+
+
+def list_evdev(root: str = _SYSFS, dev: str = "/dev/input") -> list[tuple[str, str, set[int]]]:
     """``(device path, name, key codes)`` of every evdev device the kernel lists (``root``
-    the sysfs class directory, ``dev`` where the device nodes are)."""
-    out = []
+    the sysfs class directory, ``dev`` where the device nodes are). The devices this user
+    may open are listed by python-evdev (``list_devices``, ``InputDevice.name`` and
+    ``capabilities``); the others (no permission, or without python-evdev) from sysfs."""
+    out = _sysfs_evdev(root, dev)
+    ev = _evdev()
+    if ev is None or root != _SYSFS:
+        return out
+    seen: dict[str, tuple[str, set[int]]] = {}
+    for path in ev.list_devices(dev):
+        try:
+            d = ev.InputDevice(path)
+        except OSError:
+            continue
+        try:
+            seen[path] = (d.name, set(d.capabilities().get(EV_KEY, [])))
+        finally:
+            d.close()
+    listed = [(p, *seen.pop(p)) if p in seen else (p, n, k) for p, n, k in out]
+    return listed + [(p, n, k) for p, (n, k) in sorted(seen.items())]
+
+
+def _sysfs_evdev(root: str, dev: str) -> list[tuple[str, str, set[int]]]:
+    out: list[tuple[str, str, set[int]]] = []
     base = pathlib.Path(root)
     if not base.is_dir():
         return out
@@ -421,7 +472,7 @@ def list_evdev(root: str = "/sys/class/input", dev: str = "/dev/input") -> list[
     return out
 
 
-def find_evdev(spec: str, *, joystick: bool = False, root: str = "/sys/class/input",
+def find_evdev(spec: str, *, joystick: bool = False, root: str = _SYSFS,
                dev: str = "/dev/input") -> tuple[str, str]:
     """``(path, name)`` of the device at path ``spec`` or whose name contains ``spec``; with
     ``joystick``, ``spec`` is the index among devices that have joystick buttons."""
@@ -465,14 +516,20 @@ class EvdevInput(_Threaded):
     """
 
     def __init__(self, spec: str, keymap: dict[int, int | str] | None = None, *, joystick: bool = False,
-                 grab: bool = False, root: str = "/sys/class/input", dev: str = "/dev/input") -> None:
+                 grab: bool = False, root: str = _SYSFS, dev: str = "/dev/input") -> None:
         super().__init__()
         self.path, self.name = find_evdev(spec, joystick=joystick, root=root, dev=dev)
         self.source = f"{'joystick' if joystick else 'evdev'}:{self.path}"
         self.grab = grab
         self.decoder = EvdevDecoder(keymap, self.source)
+        self._dev = None  # python-evdev's InputDevice, for a real device node
+        ev = _evdev()
         try:
-            self._fd = os.open(self.path, os.O_RDONLY | os.O_NONBLOCK)
+            if ev is not None and stat.S_ISCHR(os.stat(self.path).st_mode):
+                self._dev = ev.InputDevice(self.path)
+                self._fd = self._dev.fd
+            else:  # a FIFO of raw records, or no python-evdev: the record parser
+                self._fd = os.open(self.path, os.O_RDONLY | os.O_NONBLOCK)
         except PermissionError:
             raise InputError(f"{self.path}: permission denied; add the user to the 'input' group or use a "
                              "udev rule for the switch interface (see docs/play.md)") from None
@@ -483,17 +540,32 @@ class EvdevInput(_Threaded):
         offset = time.time() - time.monotonic()  # input_event times are CLOCK_REALTIME
         self.decoder.clock = lambda t: clock.from_monotonic(t - offset)
         if self.grab:
-            import fcntl
-
             with contextlib.suppress(OSError):
-                fcntl.ioctl(self._fd, EVIOCGRAB, 1)
+                if self._dev is not None:
+                    self._dev.grab()
+                else:
+                    import fcntl
+
+                    fcntl.ioctl(self._fd, EVIOCGRAB, 1)
         super().open(clock)
 
     def _run(self) -> None:
         fd = self._fd
+        dev = self._dev
         while not self._stop.is_set():
             r, _, _ = select.select([fd], [], [], 0.05)
             if not r:
+                continue
+            if dev is not None:
+                try:
+                    got = [(e.sec, e.usec, e.type, e.code, e.value) for e in dev.read()]
+                except BlockingIOError:
+                    continue
+                except OSError as exc:
+                    raise InputError(f"{self.path}: the input device failed ({exc.strerror}); "
+                                     "unplugged?") from None
+                for ev in self.decoder.decode(got):
+                    self._emit(ev)
                 continue
             try:
                 data = os.read(fd, INPUT_EVENT.size * 64)
@@ -511,7 +583,11 @@ class EvdevInput(_Threaded):
     def close(self) -> None:
         super().close()
         fd, self._fd = self._fd, -1
-        if fd >= 0:
+        dev, self._dev = self._dev, None
+        if dev is not None:
+            with contextlib.suppress(OSError):
+                dev.close()  # also ends a grab
+        elif fd >= 0:
             with contextlib.suppress(OSError):
                 os.close(fd)
 

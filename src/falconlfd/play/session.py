@@ -197,6 +197,18 @@ def _open_plant(kind: str, *, realtime: bool, seed: int, toy: _Toy, serial=None,
     raise InputError(f"unknown device {kind!r}; choose one of {', '.join(DEVICES)}")
 
 
+def _check_no_key_up(mode: str, settings: list[FilterSettings]) -> None:
+    """Refuse what an input that never sends key-up cannot do (clear errors, before anything moves)."""
+    if mode == "momentary":
+        raise InputError("--no-key-up: momentary (hold to run) needs the switch's release, which this input "
+                         "never sends; use --mode latched (each press starts or pauses the task), timed or a "
+                         "scan mode, or switch the interface's 'no auto release' mode off")
+    if any(fs.acceptance > 0 for fs in settings):
+        raise InputError("--no-key-up: an acceptance time needs the switch's release to tell how long it was "
+                         "held; with an input that sends no key-up leave --acceptance at 0 (use --lockout "
+                         "against double hits)")
+
+
 class PlaySession:
     """A play session (see the module docstring).
 
@@ -248,7 +260,7 @@ class PlaySession:
                  select_switch: int = 2,
                  safety=None, segments: bool = True, cue=None, keymap: dict | None = None,
                  markers: dict | None = None, lsl_timeout: float = 10.0, serial: str | None = None,
-                 firmware=None, notify=None) -> None:
+                 firmware=None, notify=None, no_key_up: bool = False) -> None:
         if device not in DEVICES:
             raise InputError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
         if mode not in MODES:
@@ -257,6 +269,9 @@ class PlaySession:
             raise InputError(f"until_tasks must be a whole number from 1, got {until_tasks!r}")
         if until_time is not None and not (math.isfinite(until_time) and until_time > 0):
             raise InputError(f"until_time must be a positive time in seconds, got {until_time!r}")
+        self.no_key_up = bool(no_key_up)
+        if self.no_key_up:
+            _check_no_key_up(mode, [filters or FilterSettings(), *(per_switch or {}).values()])
         self._lib_path = None
         if items is None:
             if library is None:
@@ -292,7 +307,9 @@ class PlaySession:
                               step_switch=step_switch, select_switch=select_switch)
         self._engine_opts = dict(stop_time=stop_time, approach_speed=approach_speed,
                                  stop_switches=frozenset(stop_switches), until_tasks=until_tasks,
-                                 until_time=until_time)
+                                 until_time=until_time, no_key_up=self.no_key_up)
+        self._notify = notify
+        self.notices: list[str] = []
         if self.log_dir is not None:
             if self.log_dir.exists() and not self.log_dir.is_dir():
                 raise InputError(f"{self.log_dir}: is a file, not a log directory")
@@ -469,6 +486,8 @@ class PlaySession:
                         self._events[key] += 1
                         if not d.accepted:
                             self._reasons[d.reason] = self._reasons.get(d.reason, 0) + 1
+                            if d.reason == "already pressed" and not d.event.repeat:
+                                self._no_release_seen(d)
                         e = d.event
                         self._publish({"type": "event", "t": d.t, "t_event": e.t, "source": e.source,
                                        "kind": e.kind, "switch": e.switch, "detail": e.detail,
@@ -670,12 +689,33 @@ class PlaySession:
         return [{"index": i, "name": it.name, "task": it.task, "segment": it.segment,
                  "duration": it.t1 - it.t0, "toy_grams": it.toy_grams} for i, it in enumerate(self.items)]
 
+    def _no_release_seen(self, d) -> None:
+        """A second press with no release in between (not an auto-repeat): say once that the
+        input seems to send no key-up, and what that means for the mode."""
+        if self.notices:
+            return
+        e = d.event
+        msg = (f"switch {e.switch} ({e.source}) was pressed again with no release in between: this input "
+               "seems to send no key-up (a switch interface in 'no auto release' mode?). ")
+        if self.mode_name == "momentary":
+            msg += ("Momentary (hold to run) cannot work with it: the robot stops at the next press only by "
+                    "luck. Switch that mode of the interface off, or play with --no-key-up --mode latched "
+                    "(each press starts or pauses).")
+        else:
+            msg += "Give --no-key-up so that each press counts as a press and a release."
+        self.notices.append(msg)
+        self._publish({"type": "notice", "t": d.t, "message": msg})
+        if self._notify is not None:
+            with contextlib.suppress(Exception):
+                self._notify(msg)
+
     def settings(self) -> dict[str, Any]:
         """The session's settings (logged in the session log's ``meta``)."""
         return {"library": self._lib_path, "items": self.item_list(), "device": self.device,
                 "realtime": self.realtime, "mode": self.mode_name,
                 "inputs": [str(s) for s in self._input_specs],
                 "filters": self.filters.describe(), "stop_time": self.stop_time,
+                "no_key_up": self.no_key_up,
                 "stop_switches": sorted(self._engine_opts["stop_switches"]),
                 "until_tasks": self._engine_opts["until_tasks"],
                 "until_time": self._engine_opts["until_time"],
@@ -706,6 +746,7 @@ class PlaySession:
             "tasks_stopped": sum(1 for t in tasks if not t["completed"]), "stop_causes": causes,
             "events_accepted": self._events["accepted"], "events_filtered": self._events["filtered"],
             "filter_reasons": dict(self._reasons), "safety_events": list(self._safety_events),
+            "notices": list(self.notices),
             "gamma_hat_end": None if eng is None or eng._gamma != eng._gamma else float(eng._gamma),
             "error": None if self.error is None else f"{type(self.error).__name__}: {self.error}",
             "log": None if self._log is None else str(self._log.path),
