@@ -183,3 +183,18 @@ def test_cli_replay_with_the_impedance_mode_and_a_wall(tmp_path, capsys, reach):
     np.testing.assert_allclose(log.x_d[log.n - 1], reach.end, atol=1e-9)
     code = main(["replay", str(p), "--wall", "0,0,0.1", "--no-status", "-o", str(tmp_path / "r2.h5")])
     assert code == 2 and "X,Y,Z:NX,NY,NZ" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("wall", "message"), [("0,0,0.12:0,0,0", "normal must not be zero"),
+                                               ("nan,0,0.12:0,0,1", "point")])
+def test_cli_replay_a_bad_wall_names_the_option(tmp_path, capsys, reach, wall, message):
+    """A zero normal or a non-finite point: exit 2, the message names --wall (it did not)."""
+    from falconlfd.cli import main
+    from falconlfd.storage import save_trajectory
+
+    p = tmp_path / "t.h5"
+    save_trajectory(reach, p)
+    code = main(["replay", str(p), "--wall", wall, "--no-status", "-o", str(tmp_path / "r.h5")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"--wall {wall!r}: " in err and message in err, err
+    assert not (tmp_path / "r.h5").exists()

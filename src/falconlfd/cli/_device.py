@@ -618,7 +618,10 @@ def replay(
             p_w = n_w = []
         if not sep or len(p_w) != 3 or len(n_w) != 3:
             raise typer.BadParameter(f"{wall!r} is not X,Y,Z:NX,NY,NZ", param_hint="--wall")
-        obstacle = HandWall(Wall(point=p_w, normal=n_w), wall_hold)
+        try:
+            obstacle = HandWall(Wall(point=p_w, normal=n_w), wall_hold)
+        except InputError as exc:  # a zero normal, a non-finite point: say which option
+            raise InputError(f"--wall {wall!r}: {exc}") from None
     plant, sim, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
                                     payload=schedule, f_ext=obstacle)
     if chosen is None:
