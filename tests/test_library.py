@@ -166,6 +166,17 @@ def test_concurrent_writers_and_a_reader(tmp_path, traj_file):
         assert len(lib.names()) == 10 and lib.check() == []
 
 
+def test_cli_add_warns_of_a_toy_above_the_payload_range(tmp_path, traj_file, capsys):
+    """A 900 g toy was added without a word, and playing the task ended in a safety stop (the
+    grip sagged away under the weight): the helper is told when adding it."""
+    lib = str(tmp_path / "lib")
+    assert main(["tasks", lib, "add", "light", str(traj_file), "--toy-grams", "30"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert main(["tasks", lib, "add", "heavy", str(traj_file), "--toy-grams", "900"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: a 900 g toy is above what the Falcon can carry along 'heavy' (up to " in err
+
+
 def test_cli(tmp_path, traj_file, capsys):
     lib = str(tmp_path / "lib")
     assert main(["tasks", lib, "add", "reach", str(traj_file), "--toy", "duck", "--toy-grams", "30",

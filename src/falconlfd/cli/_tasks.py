@@ -73,6 +73,21 @@ def add(ctx: typer.Context,
     t = lib.add(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams, notes=notes,
                 segments=segs, author=author)
     typer.echo(f"added {_describe(t)}")
+    if t.toy_grams:
+        _warn_above_payload_range(t)
+
+
+def _warn_above_payload_range(t) -> None:
+    """A toy heavier than the Falcon can carry along this task (Table 1's model, the default
+    torque limit) would sag out of the grip's reach and end in a safety stop: say so now."""
+    from ..control.payload import max_toy_grams
+    from ..dynamics import PAPER_PARAMETERS
+
+    top = max_toy_grams(PAPER_PARAMETERS, points=t.load_trajectory().x)
+    if t.toy_grams > top:
+        typer.echo(f"warning: a {t.toy_grams:g} g toy is above what the Falcon can carry along {t.name!r} "
+                   f"(up to {top:.0f} g with Table 1's model and the default torque limit): a replay "
+                   "would end in a safety stop; use a lighter toy", err=True)
 
 
 @tasks_app.command("list")
