@@ -128,3 +128,15 @@ def test_every_stated_range_survives_the_help_renderer():
         for p in getattr(cmd, "params", []):
             text = getattr(p, "help", None) or ""
             assert not re.search(r"\[[A-Za-z]", text), (cmd.name, p.name, text)
+
+
+def test_stated_ranges_give_whole_bounds_in_full(capsys):
+    """record's --seed said "[0 to 4.29497e+09]" in --help (a bound nobody can type back)."""
+    from falconlfd.cli import main
+    from falconlfd.cli._common import caps
+
+    assert caps(0, 2**32 - 1) == "[0 to 4294967295]"
+    assert caps(0.001, 600, "s") == "[0.001 to 600 s]" and caps(0.5, None, "s") == "(at least 0.5 s)"
+    assert main(["record", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "e+09" not in out and "4294967295" in out.replace("\n", "").replace("│", "").replace(" ", "")

@@ -150,6 +150,11 @@ def check_output_dir(name: str, path: str | os.PathLike[str] | None, *, force: b
         raise InputError(f"{name} {d} cannot be created: {anc} is not writable")
 
 
+def _num(v: float) -> str:
+    """A bound as help text: whole numbers in full (a seed's 4294967295, not 4.29497e+09)."""
+    return str(int(v)) if float(v).is_integer() and abs(v) < 1e15 else f"{v:g}"
+
+
 def caps(lo: float | None, hi: float | None, unit: str = "", *, lo_open: bool = False) -> str:
     """The range as help text: ``"[0.001 to 600 s]"``, ``"(above 0, at most 1 s)"``.
 
@@ -157,13 +162,13 @@ def caps(lo: float | None, hi: float | None, unit: str = "", *, lo_open: bool = 
     help, takes ``[word ...]`` for a markup tag and drops it."""
     u = f" {unit}" if unit else ""
     if lo is not None and lo_open:
-        return f"(above {lo:g}{u}" + (f", at most {hi:g}{u})" if hi is not None else ")")
+        return f"(above {_num(lo)}{u}" + (f", at most {_num(hi)}{u})" if hi is not None else ")")
     if lo is not None and hi is not None:
-        return f"[{lo:g} to {hi:g}{u}]"
+        return f"[{_num(lo)} to {_num(hi)}{u}]"
     if lo is not None:
-        return f"(at least {lo:g}{u})"
+        return f"(at least {_num(lo)}{u})"
     if hi is not None:
-        return f"(at most {hi:g}{u})"
+        return f"(at most {_num(hi)}{u})"
     return ""
 
 
