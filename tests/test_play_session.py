@@ -546,3 +546,20 @@ def test_public_end_and_the_running_tasks_log(traj, tmp_path):
     assert len(ends) == 1 and not ends[0]["completed"]
     assert seen[-1]["type"] == "ended" and "ended by the test" in seen[-1]["end_cause"]
     s.end()  # after the end: a no-op
+
+
+def test_cli_show_plot_and_export_of_a_session_log_are_refused(library, tmp_path, capsys):
+    """`show SESSION --plot x.png` exited 0 without writing x.png; `export SESSION` called
+    falconlfd's own session log "not a falconlfd file"."""
+    ev = tmp_path / "ev.csv"
+    ev.write_text("time_s,switch,event\n0.2,1,press\n0.3,1,release\n")
+    log = tmp_path / "out"
+    assert main(["play", str(library), "reach", "--no-realtime", "--input", f"script:{ev}", "--until", "2s",
+                 "--log", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["show", str(log / "session.h5"), "--plot", str(tmp_path / "s.png")]) == 2
+    assert "is a play session log" in capsys.readouterr().err and not (tmp_path / "s.png").exists()
+    assert main(["export", str(log / "session.h5"), "-o", str(tmp_path / "s.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "is a play session log" in err and "not a falconlfd file" not in err
+    assert not (tmp_path / "s.csv").exists()

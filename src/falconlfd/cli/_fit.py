@@ -181,6 +181,11 @@ def show(
         _show_run_log(con, file, plot)
         return
     if _is_session_log(file):
+        if plot is not None:
+            from ..errors import InputError
+
+            raise InputError(f"--plot: {file} is a play session log, which `show` summarises but does not "
+                             "plot (--plot draws a trajectory, a demonstration or a run log)")
         from ._play import show_session
 
         show_session(file)
@@ -324,6 +329,11 @@ def export(
     check_outputs([("-o", output)], [("FILE", file)], force=force)
     if file.is_file() and is_run_log(file):
         obj = RunLog.load(file)
+    elif _is_session_log(file):
+        from ..errors import InputError
+
+        raise InputError(f"{file} is a play session log: `export` writes trajectories, demonstrations and "
+                         "run logs as CSV; `falconlfd show` summarises a session")
     else:
         obj = load_trajectory(file) if file_kind(file) == "trajectory" else load_demonstration(file)
     export_csv(obj, output)
