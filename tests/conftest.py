@@ -23,7 +23,11 @@ def points() -> np.ndarray:
     return random_reachable(1000, seed=12345)
 
 
-@pytest.fixture(autouse=True)
-def _no_installed_profiles(tmp_path_factory, monkeypatch):
-    """Tests never see the user's installed device profiles."""
-    monkeypatch.setenv("FALCONLFD_PROFILE_DIR", str(tmp_path_factory.getbasetemp() / "profiles"))
+@pytest.fixture(autouse=True, scope="session")
+def _no_installed_profiles(tmp_path_factory):
+    """Tests never see the user's installed device profiles, module- and session-scoped
+    fixtures included (a function-scoped setting came after them: a profile installed with
+    `falconlfd identify --install` changed the paper experiment's module fixture)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FALCONLFD_PROFILE_DIR", str(tmp_path_factory.getbasetemp() / "profiles"))
+        yield

@@ -140,3 +140,17 @@ def test_stated_ranges_give_whole_bounds_in_full(capsys):
     assert main(["record", "--help"]) == 0
     out = capsys.readouterr().out
     assert "e+09" not in out and "4294967295" in out.replace("\n", "").replace("│", "").replace(" ", "")
+
+
+@pytest.fixture(scope="module")
+def _profile_dir_seen_by_a_module_fixture():
+    import os
+
+    return os.environ.get("FALCONLFD_PROFILE_DIR")
+
+
+def test_module_fixtures_never_see_the_installed_profiles(_profile_dir_seen_by_a_module_fixture,
+                                                          tmp_path_factory):
+    """The paper experiment's module fixture read ~/.config/falconlfd/profiles: after
+    `falconlfd identify --install`, test_same_seed_same_metrics_file failed."""
+    assert _profile_dir_seen_by_a_module_fixture == str(tmp_path_factory.getbasetemp() / "profiles")
