@@ -192,3 +192,11 @@ def test_a_signal_in_the_exit_path_of_replay_keeps_the_run_log(long_traj, tmp_pa
     assert sent and got == 130, err
     assert "the run log so far (" in err
     assert RunLog.load(out_log).meta["stop_reason"] == "interrupted"
+
+
+def test_replay_without_an_approach_far_from_the_start_names_the_option(long_traj, tmp_path, capsys):
+    """The hint said "approach=2.0 s", the API's spelling, not the option a user types."""
+    assert main(["replay", str(long_traj), "--device", "sim", "--approach", "0", "--no-status",
+                 "-o", str(tmp_path / "r.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "--approach 2" in err and "Traceback" not in err

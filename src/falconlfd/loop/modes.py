@@ -182,7 +182,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                 raise InputError(
                     f"{plant.name}: the grip is {gap * 1e3:.1f} mm from the trajectory's start; without "
                     f"an approach the controller would jump there (limit {MAX_START_GAP * 1e3:.0f} mm): "
-                    "replay with an approach (for example approach=2.0 s)")
+                    "replay with an approach (for example 2 s: --approach 2)")
             if (approach is None and gap > MAX_START_GAP) or approach:
                 need = approach_duration(gap, _approach_speed(plant))
                 asked = approach if approach else MIN_APPROACH
