@@ -13,7 +13,7 @@ run rows (the plant's true position):
 
 Target (issue 11): at rest within 0.3 s, overshoot under 1 mm. Baseline in the same run: the
 shortest stop time the engine accepts (0.05 s), an abrupt stop. The reference's stopping ramp
-(a quintic of the time scale) lasts ``STOP_RAMP_SHARE`` of the stop time (0.1 s of 0.3 s),
+(a quintic of the time scale) lasts ``STOP_RAMP_SHARE`` of the stop time (0.075 s of 0.3 s),
 the rest being the controller's to bring the grip to rest; the start's ramp lasts the stop
 time less ``RAMP_MARGIN``.
 """

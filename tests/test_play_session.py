@@ -112,9 +112,13 @@ def test_momentary_release_stops_within_the_stop_time_and_resumes_from_there(tra
     slowing = (t > 0.7) & (t < 0.7 + 0.3)
     assert np.all(np.diff(tau[slowing]) >= 0)  # never backwards
     assert tau[held][0] < 1.0 and summary["tasks"][0]["tau_end"] == pytest.approx(1.0)
-    # smooth: the reference acceleration has no step at the pause (bounded change per cycle)
+    # smooth: the reference's acceleration and jerk have no step at the pause: the jerk (per ms)
+    # changes by a small part of its peak from one cycle to the next (a step would be all of it)
     acc = runs["xdd_d"][(t > 0.6) & (t < 1.1)]
-    assert np.max(np.linalg.norm(np.diff(acc, axis=0), axis=1)) < 0.05  # m/s^2 per ms
+    jerk = np.diff(acc, axis=0) / 1e-3
+    assert np.max(np.linalg.norm(np.diff(acc, axis=0), axis=1)) < 0.1  # m/s^2 per ms
+    # (here 7.5 of 61 m/s^3; the cubic ramp stepped the jerk by all of it at the ramp's ends)
+    assert np.max(np.linalg.norm(np.diff(jerk, axis=0), axis=1)) < 0.3 * np.max(np.linalg.norm(jerk, axis=1))
     # the grip holds: the true position barely moves while held
     x = runs["truth_x"][held]
     assert np.max(np.linalg.norm(x - x[-1], axis=1)) < 1e-3
@@ -133,7 +137,7 @@ def test_a_release_at_speed_comes_to_rest_within_the_stop_time_without_overshoot
     assert np.linalg.norm(v[k]) > 0.17  # released at speed
     u = runs["xd_d"][k] / np.linalg.norm(runs["xd_d"][k])
     k_ref = k + int(np.flatnonzero(np.linalg.norm(runs["xd_d"][k:], axis=1) == 0.0)[0])
-    assert t[k_ref] - t_rel <= 0.1 + 0.002  # the reference stands still after the stop's ramp
+    assert t[k_ref] - t_rel <= 0.075 + 0.002  # the reference stands still after the stop's ramp
     x_hold = runs["x_d"][k_ref]
     # at rest within the stop time (0.3 s): from then on within 0.2 mm of where it ends, under 2 mm/s
     after = t >= t_rel + 0.3
@@ -245,8 +249,8 @@ def test_approach_payload_carry_over_and_leds(traj, back, tmp_path):
     k = np.arange(len(leds)) + 1  # step k carries the command of cycle k - 1
     assert leds[(k > 10) & (k < 150)].tolist() == [LED_GREEN] * 139  # ready
     assert np.all(leds[(k > 400) & (k < 900)] == LED_BLUE)  # moving
-    # stopping (the stop's ramp: a third of the 0.3 s stop time), then stopped for 1 s
-    assert np.all(leds[(k > 5010) & (k < 6090)] == LED_RED)
+    # stopping (the stop's ramp: a quarter of the 0.3 s stop time), then stopped for 1 s
+    assert np.all(leds[(k > 5010) & (k < 6060)] == LED_RED)
     assert np.all(leds[(k > 6400) & (k < 6900)] == LED_GREEN)  # ready again
     assert t2["cause"] == "stop from script:ev.csv" and not t2["completed"]
 

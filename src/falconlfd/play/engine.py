@@ -62,11 +62,15 @@ RAMP_MARGIN = 0.1
 #: Share of the stop time the ramp of a pause or a stop lasts (at least 0.05 s); the rest of
 #: the stop time is the controller's, to bring the grip to rest. Measured with the quintic
 #: ramp (benchmarks/bench_play.py, stop time 0.3 s, releases at 105-195 mm/s on the
-#: simulator and the MuJoCo plant): a 0.2 s ramp left the grip creeping (stuck short of the
-#: hold point by up to 0.5 mm, then pushed on) until 0.30-0.37 s on the simulator, and
-#: 0.125-0.15 s ramps did not do better (0.28-0.40 s); 0.1 s (a third) brought every case to
-#: rest in 0.11-0.25 s with at most 0.03 mm overshoot.
-STOP_RAMP_SHARE = 1.0 / 3.0
+#: simulator and the MuJoCo plant): a 0.2 s ramp left the simulator's grip creeping (stuck
+#: short of the hold point by up to 0.5 mm against its sticking friction, then pushed on)
+#: until 0.34-0.37 s; 0.125-0.15 s ramps did no better (0.28-0.40 s). A third (0.1 s) met the
+#: target until the adaptive law's rate was raised (main, 2026-12-15), then missed it on the
+#: simulator (0.31 s at 114 mm/s); a quarter (0.075 s) brings every case to rest in
+#: 0.055-0.17 s, 0.3 (0.09 s) in 0.07-0.19 s, 0.4 in 0.32 s. At rest is a cliff of
+#: stick-slip, not a smooth function of the ramp: the bench is re-run after any change of
+#: the controller.
+STOP_RAMP_SHARE = 0.25
 #: Engine statuses (what a mode and the app see); "starting" while the robot settles at the
 #: session's start (no task starts then).
 STATUSES = ("starting", "ready", "moving", "paused", "stopping")
