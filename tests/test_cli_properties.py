@@ -264,3 +264,76 @@ def test_record_with_generated_options(capsys, work, opts, fault):
     if code == 0:
         assert main(["show", str(d / "d.h5")]) == 0 and main(["show", str(d / "l.h5")]) == 0
         capsys.readouterr()
+
+
+# ---- the commands built beside fit and replay ------------------------------------------------
+#: Text a user may type where a number or a point is expected.
+number_text = st.one_of(numbers.map(_text), st.sampled_from(["", "x", "1e", "--", "0x10", " 1 "]))
+point_text = st.one_of(
+    st.tuples(st.floats(-0.03, 0.03), st.floats(-0.03, 0.03), st.floats(0.09, 0.15)).map(
+        lambda p: ",".join(_text(v) for v in p)),
+    st.lists(number_text, min_size=1, max_size=4).map(",".join))
+
+
+@pytest.fixture(scope="module")
+def second(originals):
+    """A second demonstration of the task in ``originals`` (a ProMP needs two)."""
+    reach = MinimumJerkReach((0.005, -0.03, 0.11), (0.0, 0.02, 0.134), 0.4, t_start=0.2, seed=7)
+    demo, _ = scripted_demonstration(reach, idle_before=0.2, idle_after=0.2, seed=8)
+    save_trajectory(fit_trajectory(demo, rest_to_rest=True), originals / "traj2.h5", source=demo)
+    return originals / "traj2.h5"
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(cmd=st.sampled_from(["retarget", "rescale", "promp"]), a=point_text, b=point_text,
+       value=number_text, phase=number_text, existing=st.booleans(), force=st.booleans())
+def test_primitives_with_generated_values(capsys, work, second, cmd, a, b, value, phase, existing, force):
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink()
+    shutil.copy(orig / "traj.h5", d / "traj.h5")
+    shutil.copy(second, d / "traj2.h5")
+    if existing:
+        (d / "o.h5").write_bytes(b"an earlier output")
+    extra = ["--force"] if force else []
+    if cmd == "retarget":
+        argv = ["retarget", d / "traj.h5", "--start", a, "--goal", b, "--duration", value]
+    elif cmd == "rescale":
+        argv = ["rescale", d / "traj.h5", "--speed", value, "--mode-speed", phase]
+    else:
+        argv = ["promp", d / "traj.h5", d / "traj2.h5", "--via", f"{phase}:{a}"]
+    code = _check(capsys, [*argv, "-o", d / "o.h5", *extra], d, ["o.h5"], codes=(0, 2))
+    if existing and not force:
+        assert code == 2 and (d / "o.h5").read_bytes() == b"an earlier output"
+    if code == 0:
+        assert main(["show", str(d / "o.h5")]) == 0
+        capsys.readouterr()
+
+
+#: A comma-separated list with at least one value no study can take.
+bad_list = st.tuples(st.lists(st.sampled_from(["0", "1", "0.5"]), max_size=2, unique=True),
+                     st.sampled_from(["nan", "inf", "-inf", "-1", "1e9", "1e300", "x", ""])).map(
+    lambda t: ",".join([*t[0], t[1]]) if t[1] else ",".join(t[0]) + ",,")
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(opt=st.sampled_from(["--toys", "--mismatch", "--noise"]), text=bad_list,
+       other=st.one_of(st.none(), st.tuples(st.sampled_from(["--identify-duration", "--workers", "--seeds"]),
+                                            number_text)))
+def test_study_refuses_generated_values_before_any_work(capsys, work, opt, text, other):
+    d, _ = work
+    extra = [] if other is None else list(other)
+    _check(capsys, ["study", "robustness", "-o", d / "s", opt, text, *extra], d, [], codes=(2,))
+    assert not (d / "s").exists()
+
+
+@settings(max_examples=8, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(opt=st.sampled_from(["--duration", "--mismatch", "--seed"]),
+       value=st.one_of(st.sampled_from(["nan", "inf", "-1", "1e9", "1e300", "x", "", "61", "4"]),
+                       st.floats(allow_nan=True).filter(lambda v: not 0 <= v <= 60).map(_text)))
+def test_identify_refuses_generated_values_before_the_device(capsys, work, opt, value):
+    d, _ = work
+    _check(capsys, ["identify", "--device", "sim", "-o", d / "p.json", opt, value], d, ["p.json"], codes=(2,))
