@@ -337,3 +337,40 @@ def test_study_refuses_generated_values_before_any_work(capsys, work, opt, text,
 def test_identify_refuses_generated_values_before_the_device(capsys, work, opt, value):
     d, _ = work
     _check(capsys, ["identify", "--device", "sim", "-o", d / "p.json", opt, value], d, ["p.json"], codes=(2,))
+
+
+names = st.one_of(st.text(max_size=40), st.sampled_from(["reach", "pick up", "", " ", "a/b", "..", "x" * 300,
+                                                         "réach", "a\nb", "-x"]))
+segments = st.one_of(st.none(), st.text(max_size=20),
+                     st.tuples(st.text(alphabet="abc", min_size=0, max_size=3), numbers, numbers).map(
+                         lambda s: f"{s[0]}:{_text(s[1])}-{_text(s[2])}"))
+
+
+@settings(max_examples=20, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(name=names, grams=st.one_of(st.none(), numbers), seg=segments, dmg=st.one_of(st.none(), damage),
+       second=st.sampled_from(["list", "show", "rename", "remove", "export"]))
+def test_tasks_with_generated_names_values_and_broken_files(capsys, work, name, grams, seg, dmg, second):
+    # the task library: whatever a helper types or hands over, exit 0 or 2, no traceback, the
+    # trajectory untouched, nothing left in the folder after a refusal; the library stays usable
+    d, orig = work
+    for p in d.iterdir():
+        p.unlink() if p.is_file() else shutil.rmtree(p)
+    shutil.copy(orig / "traj.h5", d / "t.h5")
+    if dmg is not None:
+        _break(d / "t.h5", dmg)
+    lib = d / "lib"
+    argv = ["tasks", lib, "add", name, d / "t.h5"]
+    if grams is not None:
+        argv += ["--toy-grams", _text(grams)]
+    if seg is not None:
+        argv += ["--segment", seg]
+    added = _check(capsys, argv, d, [], codes=(0, 2)) == 0
+    other = {"list": ["list"], "show": ["show", name], "rename": ["rename", name, name + "2"],
+             "remove": ["remove", name], "export": ["export", d / "set.zip"]}[second]
+    if second == "export" and added:
+        other = ["export", d / "set.zip", name]
+    _check(capsys, ["tasks", lib, *other], d, [], codes=(0, 2))
+    if lib.exists():
+        assert _check(capsys, ["tasks", lib, "list"], d, [], codes=(0, 2)) in (0, 2)
+        assert _check(capsys, ["tasks", lib, "check"], d, [], codes=(0, 1, 2)) in (0, 1, 2)
