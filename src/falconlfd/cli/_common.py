@@ -27,9 +27,7 @@ import contextlib
 import math
 import os
 import pathlib
-import signal
 import tempfile
-import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Annotated
 
@@ -240,24 +238,15 @@ last_signal: dict[str, str | None] = {"name": None, "reported": None}
 @contextlib.contextmanager
 def handle_signals() -> Iterator[None]:
     """While a command runs, SIGTERM and SIGHUP raise ``KeyboardInterrupt("signal NAME")``
-    (main thread only), so they take the same clean exit path as Ctrl-C."""
-    installed = {}
+    (main thread only), so they take the same clean exit path as Ctrl-C (the loop's
+    :func:`~falconlfd.loop._realtime.signals_as_interrupt`, remembering the signal's name)."""
+    from ..loop._realtime import signals_as_interrupt
+
     last_signal["name"] = None
     last_signal["reported"] = None
-    if threading.current_thread() is threading.main_thread():
-        def interrupt(signum, frame):
-            name = signal.Signals(signum).name
-            last_signal["name"] = name
-            raise KeyboardInterrupt(f"signal {name}")
 
-        for sig in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)):
-            if sig is None:
-                continue
-            with contextlib.suppress(ValueError, OSError):
-                installed[sig] = signal.signal(sig, interrupt)
-    try:
+    def note(name: str) -> None:
+        last_signal["name"] = name
+
+    with signals_as_interrupt(note):
         yield
-    finally:
-        for sig, old in installed.items():
-            with contextlib.suppress(ValueError, OSError):
-                signal.signal(sig, old)

@@ -11,7 +11,7 @@ import gc
 import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 from ..clock import as_clock
 
@@ -70,26 +70,39 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict) -> Iterat
 
 
 @contextlib.contextmanager
-def _terminate_as_interrupt(meta: dict) -> Iterator[None]:
-    """While a run lasts, SIGTERM and SIGHUP raise ``KeyboardInterrupt`` in the loop, so
-    ``kill`` or a closed terminal also take the zero-torque exit path (main thread only)."""
+def signals_as_interrupt(on_signal: Callable[[str], None] | None = None) -> Iterator[list[int]]:
+    """While the block lasts, SIGTERM and SIGHUP raise ``KeyboardInterrupt("signal NAME")``
+    (main thread only; elsewhere nothing is installed), so ``kill`` or a closed terminal take
+    the same clean exit path as Ctrl-C. ``on_signal(NAME)`` is called first when given.
+    Yields the signals installed; the previous handlers are restored on exit. The one
+    mechanism behind the loop's runs and the CLI's commands."""
     installed = {}
     if threading.current_thread() is threading.main_thread():
         def interrupt(signum, frame):
-            raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+            name = signal.Signals(signum).name
+            if on_signal is not None:
+                on_signal(name)
+            raise KeyboardInterrupt(f"signal {name}")
 
         for sig in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)):
             if sig is None:
                 continue
             with contextlib.suppress(ValueError, OSError):
                 installed[sig] = signal.signal(sig, interrupt)
-    meta["signals_handled"] = ",".join(signal.Signals(s).name for s in installed) or "none"
     try:
-        yield
+        yield list(installed)
     finally:
         for sig, old in installed.items():
             with contextlib.suppress(ValueError, OSError):
                 signal.signal(sig, old)
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt(meta: dict) -> Iterator[None]:
+    """:func:`signals_as_interrupt` for a run, noting in ``meta`` which signals it handled."""
+    with signals_as_interrupt() as installed:
+        meta["signals_handled"] = ",".join(signal.Signals(s).name for s in installed) or "none"
+        yield
 
 
 @contextlib.contextmanager
