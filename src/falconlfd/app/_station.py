@@ -137,6 +137,14 @@ class Activity:
     def running(self) -> bool:
         return self._thread.is_alive()
 
+    def _failed(self, what: str, exc: BaseException) -> None:
+        """A run stopped by the plant or the safety layer: say so, keep its partial log."""
+        self.status = "failed"
+        self.message = f"the {what} stopped: {exc}"
+        log = getattr(exc, "run_log", None)
+        if log is not None:
+            self._attach(log)
+
     def _attach(self, log) -> None:
         if self.log is not log:
             self.log = log
@@ -221,11 +229,7 @@ class RecordActivity(Activity):
             if out.stop_reason in ("stop",) and self.station._stopped_by_helper:
                 self.draft.stop_reason = "stopped"
         except PlantError as exc:
-            self.status = "failed"
-            self.message = f"the recording stopped: {exc}"
-            log = getattr(exc, "run_log", None)
-            if log is not None:
-                self._attach(log)
+            self._failed("recording", exc)
         finally:
             with contextlib.suppress(Exception):
                 safe.close()
@@ -295,11 +299,7 @@ class ReplayActivity(Activity):
                 self.status = "stopped"
                 self.message = "stopped by the helper"
         except PlantError as exc:
-            self.status = "failed"
-            self.message = f"the preview stopped: {exc}"
-            log = getattr(exc, "run_log", None)
-            if log is not None:
-                self._attach(log)
+            self._failed("preview", exc)
         finally:
             with contextlib.suppress(Exception):
                 safe.close()
