@@ -277,3 +277,18 @@ def test_app_checks_its_options_before_the_device(tmp_path, capsys):
     code, _, err = run(capsys, "app", tmp_path / "lib", "--device", "sim", "--port", "70000")
     assert code == 2 and "--port" in err
     assert not (tmp_path / "lib").exists()
+
+
+def test_play_reports_the_payload_estimate_in_grams(files, tmp_path, capsys):
+    # the summary and `show` of the session log give the toy estimate in grams, not gamma_hat
+    log = tmp_path / "log"
+    code, out, err = run(capsys, "play", files / "lib", "--no-realtime", "--input",
+                         f"script:{files / 'ev.csv'}", "--mode", "timed", "--until", "1", "--log", log)
+    assert code == 0, err
+    line = next(ln for ln in out.splitlines() if ln.startswith("payload estimate at the end"))
+    grams = float(line.split("toy ")[1].split(" g")[0])
+    assert abs(grams) < 1000.0 and "gamma_hat" in line
+    code, shown, err = run(capsys, "show", log)
+    assert code == 0, err
+    task_lines = [ln for ln in shown.splitlines() if ln.lstrip().startswith("#")]
+    assert task_lines and all(" g -> " in ln and " g, " in ln for ln in task_lines)

@@ -242,6 +242,15 @@ def test_approach_payload_carry_over_and_leds(traj, back, tmp_path):
     assert t1["gamma_start"] == pytest.approx(gamma0)  # the controller's gamma0, once per session
     assert t2["gamma_start"] != pytest.approx(gamma0) and t2["gamma_start"] > gamma0  # carried over
     assert abs(t2["gamma_start"] - t1["gamma_end"]) < 0.1
+    # the estimate in grams of toy: none at the start, the 25 g toy's learnt by the end of the
+    # first task and carried into the second; the log's task table and the summary agree
+    print("toy grams", t1["toy_g_start"], t1["toy_g_end"], t2["toy_g_start"], summary["payload_g_end"])
+    assert abs(t1["toy_g_start"]) < 1.0
+    assert 10.0 < t1["toy_g_end"] < 40.0
+    assert t2["toy_g_start"] == pytest.approx(t1["toy_g_end"], abs=5.0)
+    assert summary["payload_g_end"] == pytest.approx(t2["toy_g_end"])
+    logged = load_session_log(tmp_path / "log" / "session.h5")["tasks"]
+    assert [r["toy_g_end"] for r in logged] == pytest.approx([t1["toy_g_end"], t2["toy_g_end"]])
     runs = load_session_log(tmp_path / "log" / "session.h5", runs=True)["runs"]
     second = runs["number"] == 2
     assert np.any(runs["phase"][second] == 0) and not np.any(runs["phase"][runs["number"] == 1] == 0)

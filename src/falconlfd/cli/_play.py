@@ -87,9 +87,9 @@ def _status(msg: dict) -> str:
         parts.append(f"[{msg['highlighted']}]")
     else:
         parts.append(f"next: {msg.get('next_item')}")
-    g = msg.get("gamma_hat")
-    if g is not None and g == g:
-        parts.append(f"gamma_hat {g:.3f}")
+    grams = msg.get("payload_g")
+    if grams is not None and grams == grams:
+        parts.append(f"toy {grams:+.0f} g")
     parts.append(f"done {msg.get('completed', 0)}, stopped {msg.get('stopped', 0)}")
     return "  ".join(parts)
 
@@ -250,10 +250,19 @@ def _print_summary(s: dict) -> None:
                + (f" ({_counts(s['filter_reasons'])})" if s['filter_reasons'] else ""))
     for e in s.get("safety_events") or []:
         typer.echo(f"safety: {e['kind']}: {e['message']}")
-    if s.get("gamma_hat_end") is not None:
-        typer.echo(f"payload estimate at the end: gamma_hat {s['gamma_hat_end']:.3f}")
+    if s.get("payload_g_end") is not None:
+        typer.echo(f"payload estimate at the end: toy {s['payload_g_end']:+.1f} g"
+                   + ("" if s.get("gamma_hat_end") is None else f" (gamma_hat {s['gamma_hat_end']:.3f})"))
     if s.get("log"):
         typer.echo(f"session log: {s['log']}")
+
+
+def _toy(t: dict) -> str:
+    """The payload estimate over a task: grams of toy (a version-1 log has only gamma_hat)."""
+    a, b = t.get("toy_g_start"), t.get("toy_g_end")
+    if a is not None and b is not None and a == a and b == b:
+        return f"toy {a:+.1f} g -> {b:+.1f} g, "
+    return f"gamma_hat {t['gamma_start']:.3f} -> {t['gamma_end']:.3f}, "
 
 
 def _counts(d: dict) -> str:
@@ -283,8 +292,6 @@ def show_session(path: pathlib.Path, as_json: bool = False) -> None:
                "filtered" + (f": {_counts(s['filter_reasons'])}" if s['filter_reasons'] else "") + ")")
     for t in s["tasks"]:
         typer.echo(f"  #{t['number']} {t['item']}: {t['t_start']:.2f}-{t['t_end']:.2f} s, {t['cause']} "
-                   f"(started by {t['start_cause']}; gamma_hat {t['gamma_start']:.3f} -> "
-                   f"{t['gamma_end']:.3f}, "
-                   f"{t['rows']} rows)")
+                   f"(started by {t['start_cause']}; {_toy(t)}{t['rows']} rows)")
     for e in s["safety_events"]:
         typer.echo(f"  safety at {e['t']:.2f} s: {e['kind']}: {e['message']}")

@@ -165,6 +165,7 @@ class _Run:
     t_start: float
     log: RunLog
     gamma_start: float
+    toy_g_start: float
     approach: _Approach | None
     ts: TimeScale
     in_approach: bool
@@ -261,6 +262,7 @@ class PlayEngine:
         self._quit = ""
         self._v = np.zeros(3)
         self._gamma = math.nan
+        self._toy_g = math.nan  # the payload estimate in grams of toy (state.payload_g)
         self._ref = None
         self._ended = False
         self._leds = LED_GREEN
@@ -303,6 +305,7 @@ class PlayEngine:
     def after(self, k: int, t: float, reading, state, wall: float) -> bool:
         self._v = state.v
         self._gamma = state.gamma_hat
+        self._toy_g = state.payload_g
         run = self.run
         if run is not None:
             log = run.log
@@ -475,14 +478,15 @@ class PlayEngine:
         log = RunLog(n_cap, self.dt, self.clock.realtime, meta={
             "mode": "play", "task": item.task, "item": item.name, "segment": item.segment or "",
             "cause": cause, "approach": T_app, "t0": item.t0, "t1": item.t1})
-        self.run = _Run(self.counts["started"], index, item, cause, t, log, float(self._gamma), approach, ts,
-                        approach is not None, end_ramp)
+        self.run = _Run(self.counts["started"], index, item, cause, t, log, float(self._gamma),
+                        float(self._toy_g), approach, ts, approach is not None, end_ramp)
         self.status = "moving"
         if self.on_start is not None:
             self.on_start(item)
         self.records.put(("start", {"number": self.counts["started"], "t": t, "item": item.name,
                                     "task": item.task, "segment": item.segment, "cause": cause,
-                                    "approach": T_app, "gamma_hat": float(self._gamma)}))
+                                    "approach": T_app, "gamma_hat": float(self._gamma),
+                                    "payload_g": float(self._toy_g)}))
 
     def _clock(self, tau0: float) -> TimeScale:
         ts = TimeScale(1.0, ramp=self.ramp, tau0=tau0)
@@ -529,7 +533,8 @@ class PlayEngine:
         info = {"number": run.number, "item": run.item.name, "task": run.item.task,
                 "segment": run.item.segment, "t_start": run.t_start, "t_end": t, "completed": completed,
                 "cause": cause, "start_cause": run.cause, "gamma_start": run.gamma_start,
-                "gamma_end": float(self._gamma), "tau_end": float(run.ts.tau), "rows": run.rows}
+                "gamma_end": float(self._gamma), "toy_g_start": run.toy_g_start,
+                "toy_g_end": float(self._toy_g), "tau_end": float(run.ts.tau), "rows": run.rows}
         self.records.put(("end", info, log))
         for c in self.mode.ended(t, run.item_index, completed):
             self._apply(c, t)
@@ -583,5 +588,6 @@ class PlayEngine:
             "approaching": bool(run is not None and run.in_approach),
             "x_mm": [float(v) * 1e3 for v in x] if np.all(np.isfinite(x)) else None,
             "gamma_hat": float(state.gamma_hat), "m_hat": float(state.m_hat),
+            "payload_g": float(state.payload_g),
             "leds": self._leds, **self.counts,
         }

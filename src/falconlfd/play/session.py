@@ -30,14 +30,14 @@ queue that drops its oldest message when its reader falls behind, counting the d
     :meth:`PlaySession.snapshot` about ten times a second: ``t``, ``status`` ("starting",
     "ready", "moving", "paused", "stopping", "ended"), ``mode``, ``item``, ``next_item``,
     ``highlighted``, ``sigma`` (time scale), ``progress`` (0-1), ``approaching``,
-    ``x_mm``, ``gamma_hat``, ``m_hat``, ``leds``, and the counts ``started``,
-    ``completed``, ``stopped``, ``accepted``, ``filtered``.
+    ``x_mm``, ``gamma_hat``, ``m_hat``, ``payload_g`` (the estimated toy in grams), ``leds``,
+    and the counts ``started``, ``completed``, ``stopped``, ``accepted``, ``filtered``.
 ``event``
     An input event and its decision: ``t``, ``source``, ``kind``, ``switch``,
     ``detail``, ``accepted``, ``reason``.
 ``task_start`` / ``task_end``
     ``number``, ``item``, ``task``, ``segment``, times, ``cause``, ``completed``,
-    ``gamma_start`` / ``gamma_end``.
+    ``gamma_start`` / ``gamma_end`` and ``toy_g_start`` / ``toy_g_end`` (the estimated toy in grams).
 ``highlight``
     ``item`` (index, -1 none), ``name``, ``cause`` (scan modes; a sound cue plays then).
 ``safety``
@@ -435,7 +435,8 @@ class PlaySession:
                                          "segment": run.item.segment, "t_start": run.t_start, "t_end": t,
                                          "completed": False, "cause": f"{kind}: {msg}"[:96],
                                          "start_cause": run.cause, "gamma_start": run.gamma_start,
-                                         "gamma_end": float(eng._gamma)}, run.log))
+                                         "gamma_end": float(eng._gamma), "toy_g_start": run.toy_g_start,
+                                         "toy_g_end": float(eng._toy_g)}, run.log))
             eng.records.put(("end_session", {"t": t, "cause": f"{kind}: {msg}", **eng.counts}))
         finally:
             with contextlib.suppress(Exception):
@@ -748,6 +749,7 @@ class PlaySession:
             "filter_reasons": dict(self._reasons), "safety_events": list(self._safety_events),
             "notices": list(self.notices),
             "gamma_hat_end": None if eng is None or eng._gamma != eng._gamma else float(eng._gamma),
+            "payload_g_end": None if eng is None or eng._toy_g != eng._toy_g else float(eng._toy_g),
             "error": None if self.error is None else f"{type(self.error).__name__}: {self.error}",
             "log": None if self._log is None else str(self._log.path),
             "tasks": [{k: v for k, v in t.items()} for t in tasks],

@@ -15,7 +15,9 @@ session's settings as JSON)
 ``/tasks``
     Every task start and its end: ``number``, ``item``, ``task``, ``segment``,
     ``t_start``, ``t_end``, ``completed``, ``cause`` (of the end), ``start_cause``,
-    ``gamma_start``, ``gamma_end``, ``row_start`` and ``rows`` (its rows in ``/runs``).
+    ``gamma_start``, ``gamma_end``, ``toy_g_start``, ``toy_g_end`` (the payload estimate in
+    grams of toy at the task's start and end; version 2), ``row_start`` and ``rows`` (its
+    rows in ``/runs``).
 ``/highlights``
     Scan highlights and cues: ``t``, ``item``, ``name``, ``cause``.
 ``/safety``
@@ -44,14 +46,15 @@ from ..loop.runlog import _COLUMNS, _TRUTH_COLUMNS
 __all__ = ["SessionLog", "load_session_log", "summarize", "SESSION_FORMAT"]
 
 SESSION_FORMAT = "falconlfd.session"
-_VERSION = 1
+_VERSION = 2  # 2: the task table's toy_g_start / toy_g_end
 
 _EVENT_DT = np.dtype([("t", "f8"), ("t_decided", "f8"), ("source", "S64"), ("kind", "S12"), ("switch", "i2"),
                       ("detail", "S64"), ("repeat", "?"), ("bci", "?"), ("accepted", "?"), ("reason", "S96")])
 _TASK_DT = np.dtype([("number", "i4"), ("item", "S96"), ("task", "S80"), ("segment", "S80"),
                      ("t_start", "f8"),
                      ("t_end", "f8"), ("completed", "?"), ("cause", "S96"), ("start_cause", "S96"),
-                     ("gamma_start", "f8"), ("gamma_end", "f8"), ("row_start", "i8"), ("rows", "i8")])
+                     ("gamma_start", "f8"), ("gamma_end", "f8"), ("toy_g_start", "f8"), ("toy_g_end", "f8"),
+                     ("row_start", "i8"), ("rows", "i8")])
 _HIGHLIGHT_DT = np.dtype([("t", "f8"), ("item", "i2"), ("name", "S96"), ("cause", "S64")])
 _SAFETY_DT = np.dtype([("t", "f8"), ("kind", "S32"), ("message", "S256")])
 
@@ -168,7 +171,8 @@ class SessionLog:
                 info.get("t_start", info.get("t", np.nan)), t_end, completed, _b(cause, 96),
                 _b(info.get("start_cause", info.get("cause")), 96),
                 info.get("gamma_start", info.get("gamma_hat", np.nan)),
-                info.get("gamma_end", np.nan), row_start, rows)
+                info.get("gamma_end", np.nan), info.get("toy_g_start", info.get("payload_g", np.nan)),
+                info.get("toy_g_end", np.nan), row_start, rows)
 
     def flush(self) -> None:
         if not self.closed:
