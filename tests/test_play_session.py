@@ -98,6 +98,23 @@ def test_each_mode_from_a_script_on_each_device(mode, device, traj, back, tmp_pa
     assert log["tasks_completed"] == 1 and log["complete"] and log["events"] == len(d)
 
 
+@pytest.mark.parametrize(("rows", "completed"), [
+    ([(0.2, 1, "press"), (0.3, 1, "release")], 1),  # timed: the task runs to its end, then nothing more
+    ([(0.2, 1, "press"), (0.5, 1, "release")], 0),  # momentary: released mid-task, paused for good
+])
+def test_a_spent_script_ends_a_session_with_no_until_time(traj, tmp_path, rows, completed):
+    # no mode starts or resumes a task without an input: once the script has played, the
+    # session ends (it used to hold the grip for ever in virtual time); a paused task is stopped
+    mode = "timed" if completed else "momentary"
+    summary, _ = play([Item.whole("reach", traj)], rows, tmp_path, mode=mode, until_time=None)
+    assert summary["end_cause"] == "script ended", summary
+    assert summary["tasks_started"] == 1 and summary["tasks_completed"] == completed
+    assert summary["duration"] < 10.0  # ended by the rule, not by a cap (no cap was given)
+    if not completed:
+        assert summary["tasks"][0]["cause"] == "script ended"
+    assert summarize(tmp_path / "log" / "session.h5")["end_cause"] == "script ended"
+
+
 def test_momentary_release_stops_within_the_stop_time_and_resumes_from_there(traj, tmp_path):
     rows = [(0.2, 1, "press"), (0.7, 1, "release"), (2.0, 1, "press"), (5.0, 1, "release")]
     summary, _ = play([Item.whole("reach", traj)], rows, tmp_path, until_tasks=1, until_time=None)

@@ -1,8 +1,8 @@
 """``falconlfd play LIB [TASK ...]``: a play session, a thin front end of
 :class:`falconlfd.play.PlaySession` (the helper's app drives the same object).
 
-Exit codes: 0 the session ended (``--until`` reached, or ``q`` from the keyboard, which
-stops any motion first), 2 a usage or input error (before anything moves), 3 a safety
+Exit codes: 0 the session ended (``--until`` reached, ``q`` from the keyboard, which
+stops any motion first, or every input a script that has played out), 2 a usage or input error (before anything moves), 3 a safety
 stop or a device failure (the session log keeps what happened), 130 / 143 / 129 Ctrl-C,
 SIGTERM, SIGHUP (motion stopped first, the session log kept).
 """

@@ -549,7 +549,25 @@ class PlayEngine:
             return True
         if self.until_tasks is not None and self.counts["completed"] >= self.until_tasks:
             return True
+        if self.until_time is None and self._inputs_spent(t):
+            self._quit = "script ended"
+            return True
         return self.until_time is not None and t >= self.until_time
+
+    def _inputs_spent(self, t: float) -> bool:
+        """Whether nothing can start another task: every input is a script that has played
+        all its events, none waits in a filter or from the helper, and the grip is ready at
+        rest or its task is paused (a paused task is then stopped). No mode starts or resumes
+        a task without an input, so a session with no ``until`` time would otherwise hold the
+        grip for ever; with an ``until`` time it runs to that time."""
+        if not self.inputs:
+            return False
+        idle = self.run is None and self.status == "ready" and t >= self._stopped_until
+        if not (idle or (self.run is not None and self.status == "paused")):
+            return False
+        if not all(getattr(inp, "exhausted", False) for inp in self.inputs):
+            return False
+        return self._posted.empty() and not self.filters.pending
 
     def _should_end(self, t: float) -> bool:
         return self._session_over(t)

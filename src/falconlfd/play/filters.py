@@ -180,6 +180,11 @@ class FilterBank:
                 out += f.tick(t)
         return out
 
+    @property
+    def pending(self) -> bool:
+        """Whether an event still waits for a decision (its acceptance time, a bounce)."""
+        return any(f.pending for f in self._filters.values())
+
     def held(self, switch: int) -> bool:
         """Whether ``switch`` is counted as held (by any of its filters)."""
         return any(f.down for (s, _), f in self._filters.items() if s == switch)
