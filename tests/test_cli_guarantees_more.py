@@ -292,3 +292,37 @@ def test_play_reports_the_payload_estimate_in_grams(files, tmp_path, capsys):
     assert code == 0, err
     task_lines = [ln for ln in shown.splitlines() if ln.lstrip().startswith("#")]
     assert task_lines and all(" g -> " in ln and " g, " in ln for ln in task_lines)
+
+
+def _serve_once(monkeypatch):
+    """``AppServer.serve_forever`` returns at once (closing what it would close at Ctrl-C)."""
+    from falconlfd.app._serve import AppServer
+
+    def once(self):
+        self.socket.close()
+        self.station.close()
+
+    monkeypatch.setattr(AppServer, "serve_forever", once)
+
+
+def test_app_refuses_a_library_that_does_not_exist_unless_create(files, tmp_path, capsys, monkeypatch):
+    _serve_once(monkeypatch)
+    typo = tmp_path / "kids" / "anna"
+    (tmp_path / "kids").mkdir()
+    code, _, err = run(capsys, "app", typo, "--device", "sim", "--port", "0")
+    assert code == 2 and f"LIB {typo} does not exist" in err and "--create" in err
+    assert not typo.exists()
+    typo.mkdir()  # an empty folder is no library either
+    code, _, err = run(capsys, "app", typo, "--device", "sim", "--port", "0")
+    assert code == 2 and "empty folder" in err and "--create" in err and not any(typo.iterdir())
+    (typo / "notes.txt").write_text("x")  # a folder of something else
+    code, _, err = run(capsys, "app", typo, "--device", "sim", "--port", "0")
+    assert code == 2 and "not a task library" in err and sorted(os.listdir(typo)) == ["notes.txt"]
+    # an existing library opens; --create starts a new one
+    before = digest(files / "lib" / "library.db")
+    code, out, _ = run(capsys, "app", files / "lib", "--device", "sim", "--port", "0")
+    assert code == 0 and "Open this address" in out and digest(files / "lib" / "library.db") == before
+    new = tmp_path / "kids" / "ana"
+    code, out, _ = run(capsys, "app", new, "--device", "sim", "--port", "0", "--create")
+    assert code == 0 and (new / "library.db").is_file()
+    assert main(["tasks", str(new), "list"]) == 0

@@ -311,7 +311,7 @@ class Station:
     Parameters
     ----------
     library : path
-        The task library's folder (created if missing); drafts go to ``library/drafts``.
+        The task library's folder; drafts go to ``library/drafts``.
     device : DeviceOptions
         How the device is opened for each activity.
     child_speed_limit : float
@@ -323,10 +323,13 @@ class Station:
         when permitted). Default: only for ``usb``; a simulated plant sleeps to each
         deadline, which leaves the machine's other work alone (a benchmark asks for the
         device's pacing on the emulated Falcon to measure what a page costs the loop).
+    create : bool
+        Create the library when the folder does not exist or is empty (else a missing
+        library is a :class:`~falconlfd.library.LibraryError`).
     """
 
     def __init__(self, library, device: DeviceOptions, *, child_speed_limit: float = 0.25,
-                 approach: float = APPROACH, device_pacing: bool | None = None) -> None:
+                 approach: float = APPROACH, device_pacing: bool | None = None, create: bool = True) -> None:
         from ..dynamics import PAPER_PARAMETERS
 
         self.library_path = pathlib.Path(library)
@@ -347,7 +350,7 @@ class Station:
         self._stopped_by_helper = False
         self._n = 0
         self.drafts_dir = self.library_path / "drafts"
-        self._open_library()
+        self._open_library(create)
         self._load_drafts()
 
     # ---- library and drafts -------------------------------------------------------------
@@ -365,10 +368,10 @@ class Station:
         """The safety layer's watchdog for this station's device (s; None: none)."""
         return WATCHDOG_USB if self.device.kind == "usb" else WATCHDOG_SIMULATED
 
-    def _open_library(self) -> None:
+    def _open_library(self, create: bool) -> None:
         from ..library import TaskLibrary
 
-        self._library = TaskLibrary(self.library_path, create=True, author="falconlfd app")
+        self._library = TaskLibrary(self.library_path, create=create, author="falconlfd app")
         self.drafts_dir.mkdir(exist_ok=True)
 
     @property

@@ -25,9 +25,27 @@ class AppDevice(enum.StrEnum):
     mujoco = "mujoco"
 
 
+def _check_library(library: pathlib.Path) -> None:
+    """Without ``--create``, LIB must be a task library: a typo would start an empty one."""
+    from ..library import DB_NAME
+
+    if (library / DB_NAME).is_file():
+        return
+    if not library.exists():
+        what = "does not exist"
+    elif library.is_dir() and not any(library.iterdir()):
+        what = "is an empty folder, not a task library"
+    else:
+        raise InputError(f"LIB {library} is not a task library (no {DB_NAME} in it); give the library's "
+                         "folder, or a new folder with --create")
+    raise InputError(f"LIB {library} {what}; check the path, or pass --create to start a new, empty library "
+                     "there")
+
+
 @app.command("app")
 def app_command(
-    library: Annotated[pathlib.Path, typer.Argument(help="The task library's folder (created if missing).")],
+    library: Annotated[pathlib.Path, typer.Argument(
+        help="The task library's folder (an existing library; --create starts a new one).")],
     device: Annotated[AppDevice, typer.Option(help="sim, emulated, usb (the real Falcon) or mujoco.")],
     port: Annotated[int, typer.Option(help="TCP port (0: any free port) " + caps(0, 65535),
                                       callback=bounded(0, 65535))] = 8765,
@@ -48,6 +66,9 @@ def app_command(
     child_speed_limit: Annotated[float, typer.Option(
         help="Checks warn above this speed (m/s) " + caps(0.01, 1.0, "m/s"),
         callback=bounded(0.01, 1.0, "m/s"))] = 0.25,
+    create: Annotated[bool, typer.Option(
+        "--create", help="Start a new, empty library when LIB does not exist (or is an empty folder).")]
+    = False,
 ) -> None:
     """Start the helper's app: teach, check, save and play tasks from a browser."""
     from ..app import DeviceOptions, Station
@@ -58,9 +79,11 @@ def app_command(
     if firmware is not None and device.value not in ("usb", "emulated"):
         raise InputError(f"--firmware applies to --device usb or emulated only (not {device.value})")
     check_output_dir("LIB", library)  # a folder that cannot be created or written: before the device opens
+    if not create:
+        _check_library(library)
     opts = DeviceOptions(kind=device.value, serial=serial, firmware=firmware, seed=seed,
                          reach_duration=reach_duration, payload_grams=toy_grams)
-    station = Station(library, opts, child_speed_limit=child_speed_limit)
+    station = Station(library, opts, child_speed_limit=child_speed_limit, create=create)
     try:
         server = AppServer(station, host=host, port=port)
     except BaseException:
