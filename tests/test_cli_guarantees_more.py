@@ -143,6 +143,10 @@ def test_identify_never_writes_over_its_firmware_and_checks_before_the_device(tm
         code, _, err = run(capsys, "identify", "--device", "sim", "-o", tmp_path / "q.json", opt, val)
         assert code == 2 and opt in err
     assert not (tmp_path / "q.json").exists()
+    for name in ("x.h5", "falcon.profile", "p.json.bak"):  # a profile is JSON: the name says so
+        code, _, err = run(capsys, "identify", "--device", "sim", "-o", tmp_path / name)
+        assert code == 2 and f"-o {tmp_path / name}" in err and "ending in .json" in err
+        assert not (tmp_path / name).exists()
 
 
 def test_identify_help_states_its_caps(capsys):

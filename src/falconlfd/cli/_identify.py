@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 
+from ..errors import InputError
 from . import app
 from ._common import Force, bounded, caps, check_outputs
 
@@ -33,7 +34,8 @@ class IdentifyDevice(enum.StrEnum):
 @app.command()
 def identify(
     device: Annotated[IdentifyDevice, typer.Option(help="sim, emulated, usb or mujoco.")],
-    output: Annotated[pathlib.Path, typer.Option("-o", "--output", help="Profile to write (JSON).")],
+    output: Annotated[pathlib.Path, typer.Option("-o", "--output",
+                                                 help="Profile to write (JSON: a name ending in .json).")],
     duration: Annotated[float, typer.Option(help=f"Seconds of excitation {caps(5, 60, 's')}.",
                                             callback=bounded(5.0, 60.0, "s"))] = 20.0,
     seed: Annotated[int, typer.Option(help="Seed of the excitation (and of simulated devices) "
@@ -65,6 +67,9 @@ def identify(
     installed = None
     outputs = [("-o", output)]
     check_outputs(outputs, [("--firmware", firmware)], force=force)
+    if output.suffix.lower() != ".json":  # replay, experiment and sessions read a profile as JSON
+        raise InputError(f"-o {output}: a device profile is a JSON file; give a name ending in .json "
+                         "(e.g. falcon.profile.json)")
     if kind == "sim":
         plant = FalconSimulator(SimConfig(mismatch=mismatch), seed=seed)
     else:
