@@ -246,6 +246,44 @@ def test_play_never_writes_over_its_script(files, tmp_path, capsys):
     assert code == 2 and "destroy the input" in err and digest(script) == before
 
 
+def _listing(d) -> list[str]:
+    return sorted(str(p.relative_to(d)) for p in pathlib.Path(d).rglob("*"))
+
+
+def test_play_refuses_a_log_inside_a_task_library(files, tmp_path, capsys):
+    lib = files / "lib"
+    before = _listing(lib)
+    for log in (lib, lib / "logs", lib / "files" / "x", f"{lib}/./sessions/../logs"):
+        code, _, err = run(capsys, "play", lib, "--no-realtime", "--input", f"script:{files / 'ev.csv'}",
+                           "--mode", "timed", "--until", "1", "--log", log, "--force")
+        assert code == 2 and f"--log {pathlib.Path(log)} is inside the task library {lib.resolve()}" in err
+        assert "choose a place outside" in err and _listing(lib) == before
+    # any other output too: a fitted trajectory written into the library's files
+    code, _, err = run(capsys, "fit", files / "demo0.h5", "-o", lib / "files" / "t.h5")
+    assert code == 2 and "inside the task library" in err and _listing(lib) == before
+    # a log beside the library is fine
+    code, _, _ = run(capsys, "play", lib, "--no-realtime", "--input", f"script:{files / 'ev.csv'}",
+                     "--mode", "timed", "--until", "1", "--log", tmp_path / "log")
+    assert code == 0 and (tmp_path / "log" / "session.h5").is_file() and _listing(lib) == before
+
+
+def test_tasks_check_reports_foreign_entries_in_the_library_folder(files, tmp_path, capsys):
+    lib = tmp_path / "lib"
+    assert run(capsys, "tasks", lib, "add", "reach", files / "traj0.h5")[0] == 0
+    (lib / "drafts").mkdir()  # the app's folders belong there
+    (lib / "sessions").mkdir()
+    code, out, _ = run(capsys, "tasks", lib, "check")
+    assert code == 0 and "healthy" in out
+    (lib / "run.h5").write_bytes(b"x")  # e.g. a run log written there before the CLI refused it
+    (lib / "logs").mkdir()
+    code, out, _ = run(capsys, "tasks", lib, "check")
+    assert code == 1 and f"file {lib / 'run.h5'} is not part of the library" in out
+    assert f"folder {lib / 'logs'} is not part of the library" in out and f"move it out of {lib}" in out
+    (lib / "run.h5").unlink()
+    (lib / "logs").rmdir()
+    assert run(capsys, "tasks", lib, "check")[0] == 0
+
+
 @pytest.mark.parametrize(("args", "match"), [
     (["--switch-filter", "2:acceptance=nan"], "--switch-filter"),
     (["--switch-filter", "2:lockout=1e300"], "--switch-filter"),

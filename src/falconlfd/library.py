@@ -6,6 +6,10 @@ A library is a directory::
       library.db            SQLite (stdlib sqlite3, WAL journal): tasks, segments, history
       files/<uid>.traj.h5   each task's fitted trajectory (the trajectory file format)
       files/<uid>.demo.h5   its source demonstration, when one was given or embedded
+      drafts/, sessions/    the helper's app: recordings not yet saved, play session logs
+
+Nothing else belongs there: :meth:`TaskLibrary.check` reports any other entry (a run log
+someone wrote into the folder, say), and the command line refuses to write one.
 
 A task has a name (unique among the live tasks), its trajectory, its source
 demonstration, the toy it expects (name and grams, both optional), notes, who made it and
@@ -67,6 +71,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "APPLICATION_ID",
     "DB_NAME",
+    "APP_DIRS",
     "TASKSET_FORMAT",
 ]
 
@@ -76,6 +81,12 @@ APPLICATION_ID = 0x464C4644
 SCHEMA_VERSION = 2
 DB_NAME = "library.db"
 FILES_DIR = "files"
+#: The folders the helper's app keeps in a library's folder: its drafts, its play session logs.
+DRAFTS_DIR, SESSIONS_DIR = "drafts", "sessions"
+APP_DIRS = (DRAFTS_DIR, SESSIONS_DIR)
+#: Every entry a library's folder may hold (the database with SQLite's own files, the task files).
+_OWN_ENTRIES = frozenset({DB_NAME, f"{DB_NAME}-wal", f"{DB_NAME}-shm", f"{DB_NAME}-journal", FILES_DIR,
+                          *APP_DIRS})
 TASKSET_FORMAT = "falconlfd-taskset"
 TASKSET_VERSION = 1
 _BUSY_TIMEOUT_MS = 10_000
@@ -423,7 +434,8 @@ class TaskLibrary:
         return [dict(zip(("at", "who", "action", "task_uid", "detail"), r, strict=True)) for r in rows]
 
     def check(self) -> list[str]:
-        """Problems found: missing or altered files, files no task names. Empty when healthy."""
+        """Problems found: missing or altered files, files no task names, foreign entries in
+        the library's folder. Empty when healthy."""
         problems = []
         named = set()
         rows = self._db.execute("SELECT name, trajectory, demonstration, sha256, removed FROM tasks")
@@ -442,6 +454,11 @@ class TaskLibrary:
         for p in sorted((self.path / FILES_DIR).iterdir()):
             if p.name not in named and not p.name.startswith("."):
                 problems.append(f"file {p} belongs to no task (left by an interrupted add?)")
+        for p in sorted(self.path.iterdir()):
+            if p.name not in _OWN_ENTRIES and not p.name.startswith("."):
+                kind = "folder" if p.is_dir() else "file"
+                problems.append(f"{kind} {p} is not part of the library (a foreign {kind}); move it out of "
+                                f"{self.path}")
         return problems
 
     # ---- editing ----------------------------------------------------------------------

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..library import SESSIONS_DIR
 from ._live import LogReader, grams_estimate
 from ._station import Activity
 
@@ -128,7 +129,7 @@ class PlayActivity(Activity):
                                 lockout=float(f.get("release", 0.0)), debounce=float(f.get("debounce", 0.0)))
         bci = FilterSettings(refractory=float(f.get("refractory", 1.5)))
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        log_dir = pathlib.Path(station.library_path) / "sessions" / stamp
+        log_dir = pathlib.Path(station.library_path) / SESSIONS_DIR / stamp
         i = 1
         while log_dir.exists():
             i += 1

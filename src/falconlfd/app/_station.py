@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import FalconError, InputError
+from ..library import DRAFTS_DIR
 from ._check import SMOOTHING_WORDS, check_demonstration
 from ._devices import DeviceOptions, open_device
 from ._live import LogReader
@@ -349,7 +350,7 @@ class Station:
         self.version = 0
         self._stopped_by_helper = False
         self._n = 0
-        self.drafts_dir = self.library_path / "drafts"
+        self.drafts_dir = self.library_path / DRAFTS_DIR
         self._open_library(create)
         self._load_drafts()
 

@@ -7,7 +7,8 @@ everywhere, not in the commands someone remembered:
   moves): no output names one of the command's inputs, whatever the spelling (``./``,
   ``..``, symlinks, hard links); no two outputs name the same file; each output's directory
   exists and is writable; an existing output is refused unless ``--force`` was given (the
-  message names ``--force``). The write itself then goes through
+  message names ``--force``); no output lies inside a task library's folder. The write
+  itself then goes through
   :func:`falconlfd._io.atomic_path`, so the old file stays until the new one is complete.
 - :func:`check_output_dir` the same for a directory of outputs (figures).
 - :func:`bounded` as an option's ``callback``: refuses NaN, infinities and values outside
@@ -41,6 +42,7 @@ __all__ = [
     "same_file",
     "check_outputs",
     "check_output_dir",
+    "library_holding",
     "bounded",
     "caps",
     "signal_exit_code",
@@ -114,6 +116,7 @@ def check_outputs(outputs: Sequence[Named], inputs: Sequence[Named] = (), *, for
     for name, typed, out in outs:
         if out.is_dir():
             raise InputError(f"{name} {typed} is a directory; give a file name")
+        _refuse_inside_library(name, typed, out)
         parent = out.parent if str(out.parent) else pathlib.Path(".")
         if not parent.is_dir():
             raise InputError(f"{name} {typed}: directory {parent} does not exist")
@@ -122,6 +125,27 @@ def check_outputs(outputs: Sequence[Named], inputs: Sequence[Named] = (), *, for
         if (out.exists() or out.is_symlink()) and not force:
             raise InputError(f"{name} {typed} already exists; pass --force to replace it, or choose "
                              f"another {name}")
+
+
+def library_holding(path: str | os.PathLike[str]) -> pathlib.Path | None:
+    """The task library folder that ``path`` lies inside (its nearest ancestor holding the
+    library's database), or None. The path itself is not counted: ``tasks LIB`` is no output
+    inside LIB."""
+    from ..library import DB_NAME
+
+    for anc in pathlib.Path(os.path.realpath(path)).parents:
+        if (anc / DB_NAME).is_file():
+            return anc
+    return None
+
+
+def _refuse_inside_library(name: str, typed: str, path: pathlib.Path) -> None:
+    """A task library's folder holds only the library's own files (``tasks check`` reports
+    anything else): no command writes an output into one, ``--force`` or not."""
+    lib = library_holding(path)
+    if lib is not None:
+        raise InputError(f"{name} {typed} is inside the task library {lib}: a library's folder holds only "
+                         f"the library's own files; choose a place outside {lib}")
 
 
 def check_output_dir(name: str, path: str | os.PathLike[str] | None, *, force: bool = False,
@@ -134,6 +158,8 @@ def check_output_dir(name: str, path: str | os.PathLike[str] | None, *, force: b
     d = pathlib.Path(path)
     if d.exists() and not d.is_dir():
         raise InputError(f"{name} {d} is a file, not a directory")
+    # the directory inside a library, or a library itself that files would be written into
+    _refuse_inside_library(name, os.fspath(path), d / "_" if files else d)
     if d.is_dir():
         if not _writable_dir(d):
             raise InputError(f"{name} {d} is not writable")
