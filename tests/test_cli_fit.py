@@ -76,6 +76,45 @@ def test_show_summarises_and_plots(tmp_path, demo_file, capsys):
     assert code == 0 and "demonstration" in stdout and "gaps" in stdout
 
 
+def test_show_plot_puts_every_axis_in_millimetres_and_seconds(tmp_path, demo_file, capsys, monkeypatch):
+    """Position, velocity and acceleration in mm, mm/s and mm/s^2 (the acceleration was drawn
+    in m/s^2 beside mm), every axis labelled with its unit as the paper's figures are."""
+    pytest.importorskip("matplotlib")
+    import re
+
+    from matplotlib.figure import Figure
+
+    saved = []
+    savefig = Figure.savefig
+
+    def keep(self, *a, **k):
+        saved.append(self)
+        return savefig(self, *a, **k)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    demo_path, _ = demo_file
+    out = tmp_path / "traj.h5"
+    assert _run(capsys, "fit", demo_path, "-o", out)[0] == 0
+    code, _, err = _run(capsys, "show", out, "--plot", tmp_path / "p.svg")
+    assert code == 0, err
+    (fig,) = saved
+    traj = load_trajectory(out)
+    units = set()
+    for ax in fig.axes:
+        labels = [ax.get_xlabel(), ax.get_ylabel()] + ([ax.get_zlabel()] if hasattr(ax, "get_zlabel") else [])
+        for label in filter(None, labels):
+            m = re.fullmatch(r".+ \((mm|mm/s|mm/s\^2|s)\)", label)
+            assert m, f"axis label {label!r} has no unit of mm, mm/s, mm/s^2 or s"
+            units.add(m.group(1))
+    assert units == {"mm", "mm/s", "mm/s^2", "s"}
+    grid = fig.axes[:9]  # row by row: position, velocity, acceleration; columns x, y, z
+    assert [ax.get_ylabel() for ax in grid[::3]] == ["position (mm)", "velocity (mm/s)",
+                                                      "acceleration (mm/s^2)"]
+    for r, attr in enumerate(("x", "xd", "xdd")):  # the fit's line, in millimetres
+        for c in range(3):
+            np.testing.assert_allclose(grid[3 * r + c].lines[-1].get_ydata(), getattr(traj, attr)[:, c] * 1e3)
+
+
 def test_export_and_recover(tmp_path, demo_file, capsys):
     demo_path, demo = demo_file
     code, _, _ = _run(capsys, "export", demo_path, "-o", tmp_path / "d.csv")

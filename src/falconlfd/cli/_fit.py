@@ -279,7 +279,9 @@ def _plot(path: pathlib.Path, traj, demo, title: str) -> None:
     gs = fig.add_gridspec(3, 4)
     axes_names = "xyz"
     offset = float(traj.meta.get("t_offset", 0.0)) if traj is not None else 0.0
-    rows = [("position [mm]", 1e3, "x"), ("velocity [mm/s]", 1e3, "xd"), ("acceleration [m/s^2]", 1.0, "xdd")]
+    # millimetres throughout, labelled as the project's other figures label them
+    rows = [("position (mm)", 1e3, "x"), ("velocity (mm/s)", 1e3, "xd"),
+            ("acceleration (mm/s^2)", 1e3, "xdd")]
     for r, (label, scale, attr) in enumerate(rows):
         for c in range(3):
             ax = fig.add_subplot(gs[r, c])
@@ -292,7 +294,7 @@ def _plot(path: pathlib.Path, traj, demo, title: str) -> None:
             if c == 0:
                 ax.set_ylabel(label)
             if r == 2:
-                ax.set_xlabel("t [s]")
+                ax.set_xlabel("time (s)")
             ax.grid(alpha=0.3)
             if r == 0 and c == 0 and demo is not None and traj is not None:
                 ax.legend(loc="best", fontsize="small")
@@ -304,9 +306,9 @@ def _plot(path: pathlib.Path, traj, demo, title: str) -> None:
         ax3.scatter(*(traj.start * 1e3), color="g", label="start")
         ax3.scatter(*(traj.end * 1e3), color="r", label="end")
         ax3.legend(loc="upper left", fontsize="small")
-    ax3.set_xlabel("x [mm]")
-    ax3.set_ylabel("y [mm]")
-    ax3.set_zlabel("z [mm]")
+    ax3.set_xlabel("x (mm)")
+    ax3.set_ylabel("y (mm)")
+    ax3.set_zlabel("z (mm)")
     ax3.set_title("3-D path")
     fig.suptitle(title)
     del np
