@@ -368,3 +368,31 @@ def test_app_refuses_a_library_that_does_not_exist_unless_create(files, tmp_path
     code, out, _ = run(capsys, "app", new, "--device", "sim", "--port", "0", "--create")
     assert code == 0 and (new / "library.db").is_file()
     assert main(["tasks", str(new), "list"]) == 0
+
+
+# ---- help ------------------------------------------------------------------------------------------
+def _all_commands(cmd, path=()):
+    sub = getattr(cmd, "commands", None)
+    if not sub:
+        yield list(path)
+        return
+    for name, c in sub.items():
+        yield from _all_commands(c, (*path, name))
+
+
+def test_help_shows_no_value_placeholder_on_flags(capsys):
+    """A flag (``--force``, ``--realtime/--no-realtime``, ``--help``) takes no value: its help
+    row shows none (typer printed ``<bool>``); options that take one still show their type."""
+    from falconlfd.cli import _command
+
+    commands = list(_all_commands(_command()))
+    assert ["play"] in commands and ["tasks", "check"] in commands
+    for path in commands:
+        argv = [*path[:1], "LIB", *path[1:]] if path[0] == "tasks" else path
+        code, out, _ = run(capsys, *argv, "--help")
+        text = flat(out)
+        assert code == 0 and "--help" in text, path
+        assert "<bool>" not in out and "BOOLEAN" not in out, (path, out)
+    code, out, _ = run(capsys, "play", "--help")
+    assert "--force Replace" in flat(out) and "--realtime --no-realtime sim/mujoco" in flat(out)
+    assert "--log <path>" in flat(out)

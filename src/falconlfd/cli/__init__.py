@@ -46,6 +46,28 @@ from . import _fit, _identify, _play, _study, _tasks  # noqa: E402,F401  (fit...
 _COMMAND: dict = {}
 
 
+def _flags_show_no_type() -> None:
+    """``--help`` shows no ``<bool>`` beside a flag (``--force``, ``--realtime/--no-realtime``):
+    a flag takes no value. Recent typer prints every option's type in the rich help, flags'
+    too; its plain help already leaves them out."""
+    from typer.core import TyperOption
+
+    shown = getattr(TyperOption, "display_type_rich", None)
+    if shown is None or getattr(shown, "falconlfd_flags", False):  # an older typer, or done
+        return
+
+    def display_type_rich(self, ctx):
+        if getattr(self, "is_flag", False) and not getattr(self, "count", False) and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    display_type_rich.falconlfd_flags = True
+    TyperOption.display_type_rich = display_type_rich
+
+
+_flags_show_no_type()
+
+
 def _command():
     """The click command of :data:`app`, built once per set of registered commands (typer
     rebuilds every command's parameters from its signature on each call: about 0.3 s with
