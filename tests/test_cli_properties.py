@@ -374,3 +374,72 @@ def test_tasks_with_generated_names_values_and_broken_files(capsys, work, name, 
     if lib.exists():
         assert _check(capsys, ["tasks", lib, "list"], d, [], codes=(0, 2)) in (0, 2)
         assert _check(capsys, ["tasks", lib, "check"], d, [], codes=(0, 1, 2)) in (0, 1, 2)
+
+
+# ---- play ----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def play_lib(originals, tmp_path_factory):
+    """A library of one task in two segments (the play tests only read it)."""
+    lib = tmp_path_factory.mktemp("playlib") / "lib"
+    assert main(["tasks", str(lib), "add", "reach", str(originals / "traj.h5"), "--segment", "a:0-0.3",
+                 "--segment", "b:0.3-0.6"]) == 0
+    return lib
+
+
+def _tree_digests(d: pathlib.Path) -> dict[str, str]:
+    return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).hexdigest() for p in d.rglob("*")
+            if p.is_file() and not p.name.endswith(("-wal", "-shm"))}
+
+
+#: ``play``'s times (s) in sane ranges (one of them may be replaced by anything).
+PLAY_TIMES = {"--acceptance": (0, 0.3), "--lockout": (0, 0.5), "--debounce": (0, 0.05),
+              "--refractory": (0, 2), "--stop-time": (0.05, 0.5), "--scan-interval": (0.2, 1.0)}
+
+#: A switch event a script may hold: any time in the first 1.5 s, a real switch or not, a known kind
+#: or not (the file is refused then).
+script_event = st.one_of(st.tuples(st.floats(0, 1.5), st.sampled_from([1, 2, 3]),
+                                    st.sampled_from(["press", "release", "stop"])),
+                          st.tuples(st.floats(0, 1.5), st.sampled_from([0, 99, 1]), st.just("boom")))
+
+#: ``--until``: always a session time (a play session ends only at --until, a stop or q, and a
+#: count of tasks might never be reached), or a value it refuses before anything moves.
+until_values = st.one_of(st.sampled_from(["0.3s", "0.8s", "1.2s"]), st.sampled_from(["0.5s", "1s"]),
+                         st.sampled_from(["0", "0s", "-1s", "x", "", "1e9", "25h", "100001", "nan s"]))
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(opts=st.one_of(options(PLAY_TIMES), st.tuples(st.fixed_dictionaries(
+           {k: st.floats(lo, hi) for k, (lo, hi) in PLAY_TIMES.items()}), st.none())),
+       mode=st.one_of(st.sampled_from(["momentary", "latched", "timed", "scan", "step-scan"]),
+                      st.sampled_from(["momentary", "latched", "timed", "scan", "step-scan", "", "hold"])),
+       controller=st.sampled_from(["adaptive", "adaptive", "pd", "computed_torque", "gravity"]),
+       until=until_values,
+       events=st.tuples(st.lists(script_event, max_size=8), st.sampled_from([True, True, True, False])),
+       extra=st.lists(st.sampled_from([("--no-segments",), ("--no-key-up",), ("--stop-switch", "3"),
+                                       ("--switch-filter", "2:acceptance=0.1"), ("--scan-rounds", "1"),
+                                       ("--json",), ("--step-switch", "3")]), max_size=2, unique=True),
+       tasks=st.sampled_from([[], [], ["reach"], ["nope"]]))
+def test_play_with_generated_options_and_scripts(capsys, work, play_lib, opts, mode, controller, until,
+                                                  events, extra, tasks):
+    # a scripted session in virtual time: whatever the options and the script, exit 0 or 2, no
+    # traceback, the script and the library unchanged, no session log after a refusal, a
+    # readable one after a session
+    d, _ = work
+    for p in d.iterdir():
+        p.unlink() if p.is_file() else shutil.rmtree(p)
+    rows, in_order = events
+    rows = sorted(rows) if in_order else rows
+    (d / "ev.csv").write_text("time_s,switch,event\n" + "".join(f"{t!r},{s},{k}\n" for t, s, k in rows))
+    library = _tree_digests(play_lib)
+    log = d / "log"
+    argv = ["play", play_lib, *tasks, "--no-realtime", "--no-sound", "--no-status", "--input",
+            f"script:{d / 'ev.csv'}", "--mode", mode, "--controller", controller, "--until", until,
+            "--log", log, *_args(opts), *[a for e in extra for a in e]]
+    code = _check(capsys, argv, d, [], codes=(0, 2))
+    assert _tree_digests(play_lib) == library
+    if code == 2:
+        assert not log.exists()
+    else:
+        assert main(["show", str(log / "session.h5")]) == 0
+        capsys.readouterr()
