@@ -18,17 +18,34 @@ function fitCanvas(canvas) {
   return dpr;
 }
 
-class View3D {
+class CanvasView {
+  /* what the 3-D view and the lane plots share: a canvas redrawn only when something changed */
   constructor(canvas) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
+    this.dirty = true;
+    window.addEventListener("resize", () => { this.dirty = true; });
+  }
+  begin() {
+    /* a cleared canvas to draw on ({c, W, H, dpr}), or null when nothing changed */
+    if (!this.dirty) return null;
+    this.dirty = false;
+    const dpr = fitCanvas(this.canvas);
+    const c = this.ctx, W = this.canvas.width, H = this.canvas.height;
+    c.clearRect(0, 0, W, H);
+    return { c, W, H, dpr };
+  }
+}
+
+class View3D extends CanvasView {
+  constructor(canvas) {
+    super(canvas);
     this.yaw = -0.65; this.pitch = 0.32;
     this.task = null;      // [[x, y, z], ...]
     this.robot = [];       // trace of the robot
     this.desired = [];     // the reference followed now
     this.point = null;
     this.maxPoints = 6000;
-    this.dirty = true;
     this.center = [(BOX[0][0] + BOX[0][1]) / 2, (BOX[1][0] + BOX[1][1]) / 2, (BOX[2][0] + BOX[2][1]) / 2];
     let drag = null;
     canvas.addEventListener("pointerdown", (e) => { drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId); });
@@ -42,7 +59,6 @@ class View3D {
       const d = { ArrowLeft: [-0.15, 0], ArrowRight: [0.15, 0], ArrowUp: [0, -0.15], ArrowDown: [0, 0.15] }[e.key];
       if (d) { this.turn(d[0], d[1]); e.preventDefault(); }
     });
-    window.addEventListener("resize", () => { this.dirty = true; });
   }
   turn(dy, dp) {
     this.yaw += dy;
@@ -76,11 +92,9 @@ class View3D {
     c.stroke(); c.setLineDash([]);
   }
   draw() {
-    if (!this.dirty) return;
-    this.dirty = false;
-    const dpr = fitCanvas(this.canvas);
-    const c = this.ctx, W = this.canvas.width, H = this.canvas.height;
-    c.clearRect(0, 0, W, H);
+    const frame = this.begin();
+    if (!frame) return;
+    const { c, W, H, dpr } = frame;
     const s = Math.min(W, H) / 230, cx = W / 2, cy = H / 2;
     const P = (p) => this.project(p, s, cx, cy);
     // the workspace box
@@ -123,20 +137,17 @@ class View3D {
   }
 }
 
-class LanePlot {
+class LanePlot extends CanvasView {
   /* lanes: [{label, unit, series: [{t: [], y: [], color, width, dash}]}]; window: seconds shown (null: all) */
   constructor(canvas) {
-    this.canvas = canvas; this.ctx = canvas.getContext("2d");
-    this.lanes = []; this.window = null; this.dirty = true;
-    window.addEventListener("resize", () => { this.dirty = true; });
+    super(canvas);
+    this.lanes = []; this.window = null;
   }
   set(lanes, windowS) { this.lanes = lanes; this.window = windowS === undefined ? null : windowS; this.dirty = true; }
   draw() {
-    if (!this.dirty) return;
-    this.dirty = false;
-    const dpr = fitCanvas(this.canvas);
-    const c = this.ctx, W = this.canvas.width, H = this.canvas.height;
-    c.clearRect(0, 0, W, H);
+    const frame = this.begin();
+    if (!frame) return;
+    const { c, W, H, dpr } = frame;
     const n = this.lanes.length;
     if (!n) return;
     let t0 = Infinity, t1 = -Infinity;
