@@ -395,15 +395,17 @@ def _tree_digests(d: pathlib.Path) -> dict[str, str]:
 PLAY_TIMES = {"--acceptance": (0, 0.3), "--lockout": (0, 0.5), "--debounce": (0, 0.05),
               "--refractory": (0, 2), "--stop-time": (0.05, 0.5), "--scan-interval": (0.2, 1.0)}
 
-#: A switch event a script may hold: any time in the first 1.5 s, a real switch or not, a known kind
-#: or not (the file is refused then).
-script_event = st.one_of(st.tuples(st.floats(0, 1.5), st.sampled_from([1, 2, 3]),
-                                    st.sampled_from(["press", "release", "stop"])),
-                          st.tuples(st.floats(0, 1.5), st.sampled_from([0, 99, 1]), st.just("boom")))
+#: A script: switch events in the first 1.5 s, in order or not, and at times one line the file is
+#: refused for (no such switch, no such event).
+script_event = st.tuples(st.floats(0, 1.5), st.sampled_from([1, 2, 3]),
+                         st.sampled_from(["press", "release", "stop"]))
+bad_line = st.one_of(st.none(), st.none(), st.none(),
+                     st.tuples(st.floats(0, 1.5), st.sampled_from([0, 99, 1]),
+                               st.sampled_from(["boom", "press"])))
 
-#: ``--until``: always a session time (a play session ends only at --until, a stop or q, and a
-#: count of tasks might never be reached), or a value it refuses before anything moves.
-until_values = st.one_of(st.sampled_from(["0.3s", "0.8s", "1.2s"]), st.sampled_from(["0.5s", "1s"]),
+#: ``--until``: a session time, none or a count of tasks (a session of scripts alone ends once
+#: they are spent and the grip rests: "script ended"), or a value it refuses before anything moves.
+until_values = st.one_of(st.sampled_from(["0.3s", "0.8s", "1.2s"]), st.sampled_from([None, "1", "2"]),
                          st.sampled_from(["0", "0s", "-1s", "x", "", "1e9", "25h", "100001", "nan s"]))
 
 
@@ -415,27 +417,30 @@ until_values = st.one_of(st.sampled_from(["0.3s", "0.8s", "1.2s"]), st.sampled_f
                       st.sampled_from(["momentary", "latched", "timed", "scan", "step-scan", "", "hold"])),
        controller=st.sampled_from(["adaptive", "adaptive", "pd", "computed_torque", "gravity"]),
        until=until_values,
-       events=st.tuples(st.lists(script_event, max_size=8), st.sampled_from([True, True, True, False])),
+       events=st.tuples(st.lists(script_event, max_size=8), bad_line,
+                        st.sampled_from([True, True, True, False])),
        extra=st.lists(st.sampled_from([("--no-segments",), ("--no-key-up",), ("--stop-switch", "3"),
                                        ("--switch-filter", "2:acceptance=0.1"), ("--scan-rounds", "1"),
                                        ("--json",), ("--step-switch", "3")]), max_size=2, unique=True),
        tasks=st.sampled_from([[], [], ["reach"], ["nope"]]))
 def test_play_with_generated_options_and_scripts(capsys, work, play_lib, opts, mode, controller, until,
                                                   events, extra, tasks):
-    # a scripted session in virtual time: whatever the options and the script, exit 0 or 2, no
+    # a scripted session in virtual time (it ends at --until TIME or when the script is spent,
+    # within a few seconds of virtual time): whatever the options and the script, exit 0 or 2, no
     # traceback, the script and the library unchanged, no session log after a refusal, a
     # readable one after a session
     d, _ = work
     for p in d.iterdir():
         p.unlink() if p.is_file() else shutil.rmtree(p)
-    rows, in_order = events
-    rows = sorted(rows) if in_order else rows
+    rows, bad, in_order = events
+    rows = (sorted(rows) if in_order else rows) + ([] if bad is None else [bad])
     (d / "ev.csv").write_text("time_s,switch,event\n" + "".join(f"{t!r},{s},{k}\n" for t, s, k in rows))
     library = _tree_digests(play_lib)
     log = d / "log"
     argv = ["play", play_lib, *tasks, "--no-realtime", "--no-sound", "--no-status", "--input",
-            f"script:{d / 'ev.csv'}", "--mode", mode, "--controller", controller, "--until", until,
-            "--log", log, *_args(opts), *[a for e in extra for a in e]]
+            f"script:{d / 'ev.csv'}", "--mode", mode, "--controller", controller,
+            *([] if until is None else ["--until", until]), "--log", log, *_args(opts),
+            *[a for e in extra for a in e]]
     code = _check(capsys, argv, d, [], codes=(0, 2))
     assert _tree_digests(play_lib) == library
     if code == 2:
