@@ -225,3 +225,21 @@ def test_a_crash_mid_add_loses_nothing_committed(tmp_path, traj_file):
         problems = lib.check()
         assert len(problems) == 1 and "belongs to no task" in problems[0]
         lib.add("lost", traj_file)  # the name is free: nothing half-added
+
+
+def test_a_session_plays_one_segment_by_its_item_name(tmp_path, traj_file):
+    # `play LIB reach/back`: the item's name as the session lists it, that segment alone
+    from falconlfd.errors import InputError
+    from falconlfd.play.session import load_items
+
+    with TaskLibrary(tmp_path / "lib", create=True) as lib:
+        lib.add("reach", traj_file, segments=[Segment("go", 0.0, 0.5), Segment("back", 0.5, 1.0)])
+        lib.add("a/b", traj_file)  # a task's own name may hold "/": it comes first
+        assert [i.name for i in load_items(lib, ["reach"])] == ["reach/go", "reach/back"]
+        (back,) = load_items(lib, ["reach/back"])
+        assert (back.name, back.segment, back.t0, back.t1) == ("reach/back", "back", 0.5, 1.0)
+        assert [i.name for i in load_items(lib, ["a/b"])] == ["a/b"]
+        with pytest.raises(InputError, match=r"task 'reach' has no segment 'up' \(segments: go, back\)"):
+            load_items(lib, ["reach/up"])
+        with pytest.raises(LibraryError, match="no task 'nope/x'"):
+            load_items(lib, ["nope/x"])

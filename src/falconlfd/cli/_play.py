@@ -2,9 +2,10 @@
 :class:`falconlfd.play.PlaySession` (the helper's app drives the same object).
 
 Exit codes: 0 the session ended (``--until`` reached, ``q`` from the keyboard, which
-stops any motion first, or every input a script that has played out), 2 a usage or input error (before anything moves), 3 a safety
-stop or a device failure (the session log keeps what happened), 130 / 143 / 129 Ctrl-C,
-SIGTERM, SIGHUP (motion stopped first, the session log kept).
+stops any motion first, or every input a script that has played out), 2 a usage or input
+error (before anything moves), 3 a safety stop or a device failure (the session log keeps
+what happened), 130 / 143 / 129 Ctrl-C, SIGTERM, SIGHUP (motion stopped first, the session
+log kept).
 """
 
 from __future__ import annotations
@@ -97,7 +98,8 @@ def _status(msg: dict) -> str:
 @app.command()
 def play(
     lib: Annotated[pathlib.Path, typer.Argument(help="Task library folder.", metavar="LIB")],
-    tasks: Annotated[list[str] | None, typer.Argument(help="Tasks to play, in order (default all).")] = None,
+    tasks: Annotated[list[str] | None, typer.Argument(
+        help="Tasks to play, in order (default all); TASK/SEGMENT plays one segment.")] = None,
     device: Annotated[str, typer.Option(help="sim, emulated, usb or mujoco.")] = "sim",
     input_: Annotated[list[str] | None, typer.Option(
         "--input", help="keyboard, evdev:PATH_OR_NAME, joystick[:N], lsl:STREAM_NAME (or lsl:type=Markers), "

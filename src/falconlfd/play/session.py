@@ -112,20 +112,37 @@ class Subscription:
 
 def load_items(library, names: list[str] | None = None, *, segments: bool = True) -> list[Item]:
     """The items of a session from a :class:`~falconlfd.library.TaskLibrary`: the named tasks
-    (default all), each split into its segments when it has them and ``segments``."""
-    tasks = [library.get(n) for n in names] if names else library.tasks()
-    if not tasks:
+    (default all), each split into its segments when it has them and ``segments``. A name
+    may also be ``TASK/SEGMENT`` (the item's name as a session lists it): that segment alone."""
+    chosen = [_named(library, n) for n in names] if names else [(t, None) for t in library.tasks()]
+    if not chosen:
         raise InputError(f"{library.path}: no tasks to play (add some with `falconlfd tasks LIB add`)")
     items = []
-    for task in tasks:
+    for task, only in chosen:
         traj = task.load_trajectory()
-        if segments and task.segments:
+        if only is not None or (segments and task.segments):
             for seg in task.segments:
-                items.append(Item(f"{task.name}/{seg.name}", task.name, traj, seg.t0, seg.t1, seg.name,
-                                  task.toy_grams))
+                if only is None or seg.name == only:
+                    items.append(Item(f"{task.name}/{seg.name}", task.name, traj, seg.t0, seg.t1, seg.name,
+                                      task.toy_grams))
         else:
             items.append(Item.whole(task.name, traj, task.toy_grams))
     return items
+
+
+def _named(library, name: str):
+    """``(task, None)`` for a task's name, ``(task, segment)`` for ``TASK/SEGMENT``."""
+    if name in library or "/" not in name:
+        return library.get(name), None  # a task's own name comes first (names may hold "/")
+    task_name, seg = name.rsplit("/", 1)
+    if task_name not in library:
+        return library.get(name), None  # the library's error, naming the tasks
+    task = library.get(task_name)
+    known = [s.name for s in task.segments]
+    if seg not in known:
+        raise InputError(f"{library.path}: task {task_name!r} has no segment {seg!r} "
+                         f"(segments: {', '.join(known) or 'none'})")
+    return task, seg
 
 
 class _GuardedLog:
