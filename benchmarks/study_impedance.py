@@ -40,30 +40,31 @@ def _plant(kind, traj, payload, wall=None):
     return FalconSimulator(payload=payload, seed=0, start=traj.start, f_ext=wall)
 
 
-def free(kind, traj, opts):
+def free(kind, traj, opts, imp_opts=None, grams=40.0, laws=("adaptive", "impedance")):
     out = {}
-    for name in ("adaptive", "impedance"):
-        payload = PayloadSchedule.toy(40.0, 1.5, 5.0)
+    for name in laws:
+        payload = PayloadSchedule.toy(grams, 1.5, 5.0)
         ts = TimeScale()
-        ctl = (ImpedanceController.for_task(traj, time_scale=ts, **opts) if name == "impedance"
-               else make_controller("adaptive", **opts))
+        ctl = (ImpedanceController.for_task(traj, time_scale=ts, **opts, **(imp_opts or {}))
+               if name == "impedance" else make_controller("adaptive", **opts))
         log = run_replay(_plant(kind, traj, payload), ctl, traj, settle=0.5, approach=0,
                          time_scale=ts if name == "impedance" else None)
         rows = log.rows(1)
         e = np.linalg.norm(log.truth_x[rows] - log.x_d[rows], axis=1)
         out[name] = {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(e.max()),
-                     "contacts": sum(1 for _, ev in getattr(ctl, "events", []) if ev == "contact")}
+                     "contacts": sum(1 for _, ev in getattr(ctl, "events", []) if ev == "contact"),
+                     "suspicions": getattr(ctl, "suspicions", 0)}
     return out
 
 
-def blocked(kind, traj, opts, impedance=True):
+def blocked(kind, traj, opts, impedance=True, imp_opts=None):
     mid = traj.x[traj.n_samples // 2]
     d = traj.end - traj.start
     wall = HandWall(Wall(point=tuple(mid), normal=tuple(-d / np.linalg.norm(d)), stiffness=2000.0,
                            damping=5.0), HOLD_S)
     payload = PayloadSchedule.toy(40.0, 1.5, None)
     ts = TimeScale()
-    ctl = (ImpedanceController.for_task(traj, time_scale=ts, **opts) if impedance
+    ctl = (ImpedanceController.for_task(traj, time_scale=ts, **opts, **(imp_opts or {})) if impedance
            else make_controller("adaptive", **opts))
     sigma = []
     log = run_replay(_plant(kind, traj, payload, wall), ctl, traj, settle=0.5, approach=0, time_scale=ts,

@@ -25,23 +25,37 @@ def reach():
 
 def test_free_of_contact_it_is_the_adaptive_law(reach):
     logs = []
-    for name in ("adaptive", "impedance"):
+    for name in ("same gain", "impedance", "plain"):
         ts = TimeScale()
-        # the impedance mode adapts at the paper's rate (docs/control.md): the same gains here
         ctl = ImpedanceController.for_task(reach, time_scale=ts) if name == "impedance" \
-            else make_controller("adaptive", mass_gain_factor=1.0)
+            else make_controller("adaptive", **({"mass_gain_factor": 3.0} if name == "same gain" else {}))
         sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 0.5, 1.5), start=reach.start)
         logs.append((ctl, run_replay(sim, ctl, reach, settle=0.2, time_scale=ts)))
-    (_, plain), (imp, log) = logs
-    assert imp.events == []  # a toy is not an obstacle
-    # identical torques while the deviation stays under a quarter of the contact threshold ...
-    dev = np.linalg.norm(plain.e, axis=1)
-    first = int(np.argmax(dev > imp.calm_deviation)) if np.any(dev > imp.calm_deviation) else plain.n
+    (_, same), (imp, log), (_, plain) = logs
+    assert imp.events == [] and imp.suspicions == 0  # a toy is not an obstacle
+    # identical torques until the adaptation is first slowed (deviation above the calm one, or
+    # direction evidence) ...
+    slowed = np.flatnonzero(np.abs(log.m_hat - same.m_hat) > 0)
+    first = int(slowed[0]) if slowed.size else log.n
     assert first > 100
-    np.testing.assert_array_equal(log.tau[:first], plain.tau[:first])
+    np.testing.assert_array_equal(log.tau[:first - 1], same.tau[:first - 1])
     # ... and free tracking no worse than 1.5 times the plain law's (the issue's target)
     rms = [float(np.sqrt(np.mean(np.sum((lg.truth_x - lg.x_d) ** 2, 1)))) for lg in (plain, log)]
     assert rms[1] <= 1.5 * rms[0]
+
+
+@pytest.mark.parametrize("grams", [40.0, 60.0])
+def test_a_toy_step_is_not_taken_for_an_obstacle(grams):
+    """A toy added and removed mid-reach on a path with a horizontal component: its weight acts
+    along gravity, so the direction test never suspects an obstacle and no contact is declared."""
+    traj = minimum_jerk_trajectory(np.array([-0.03, -0.02, 0.11]), np.array([0.03, 0.02, 0.12]), 2.0)
+    ts = TimeScale()
+    ctl = ImpedanceController.for_task(traj, time_scale=ts)
+    sim = FalconSimulator(payload=PayloadSchedule.toy(grams, 0.6, 1.4), start=traj.start)
+    log = run_replay(sim, ctl, traj, settle=0.3, time_scale=ts)
+    assert ctl.suspicions == 0 and ctl.events == []
+    assert not ts.holds and log.meta["stop_reason"] == "completed"
+    assert float(np.max(log.m_hat)) > ctl.params.m + 0.5 * grams * 10.0  # it did learn the toy
 
 
 def _wall_at_middle(traj, t_off=math.inf):
@@ -84,6 +98,38 @@ def test_blocked_mid_replay_pauses_gently_and_resumes_when_released(reach):
     assert np.linalg.norm(log.truth_x[-1] - reach.end) < 2e-3
 
 
+@pytest.mark.parametrize("obstacle", ["wall", "held point"])
+def test_blocked_across_a_sideways_path_the_direction_test_catches_it_early(obstacle):
+    """A mostly horizontal reach blocked at its middle (a wall across it, or a hand holding the
+    grip): the momentum the loop gains opposes the path, not gravity, so the estimate freezes and
+    contact is declared at ``direction_deviation`` (1 mm), before the 2 mm of the size test; the
+    estimate stays within 10 % of its value before the touch, from the touch to the release
+    (before detection too); the replay resumes and completes."""
+    traj = minimum_jerk_trajectory(np.array([-0.03, -0.01, 0.11]), np.array([0.03, 0.0, 0.12]), 2.0)
+    mid = traj.x[traj.n_samples // 2]
+    t_mid = float(traj.t[traj.n_samples // 2])
+    if obstacle == "wall":
+        block = _wall_at_middle(traj, t_off=t_mid + 0.3 + 1.0)
+    else:
+        block = HeldPoint(point=tuple(mid), stiffness=300.0, damping=3.0, t_on=t_mid, t_off=t_mid + 1.0)
+    ts = TimeScale()
+    ctl = ImpedanceController.for_task(traj, time_scale=ts)
+    log, F, sig = _blocked(traj, ctl, ts, block)
+    assert ctl.suspicions >= 1
+    assert [e for _, e in ctl.events] == ["contact", "release", "adapting"]
+    t = log.plant_t
+    t_contact = ctl.events[0][0]
+    k = int(np.searchsorted(t, t_contact))
+    assert np.linalg.norm(log.e[k]) < ctl.contact_deviation  # declared by the direction test
+    assert np.any(sig == 0.0)  # the replay paused
+    touch = float(t[np.flatnonzero(F > 0)[0]])
+    m_before = float(np.mean(log.m_hat[(t > touch - 0.1) & (t < touch)]))
+    through = (t >= touch) & (t <= ctl.events[1][0])  # from the touch to the release
+    assert np.max(np.abs(log.m_hat[through] - m_before)) < 0.1 * m_before
+    assert log.meta["stop_reason"] == "completed"
+    assert np.linalg.norm(log.truth_x[-1] - traj.end) < 2e-3
+
+
 def test_the_plain_law_pushes_harder(reach):
     ts = TimeScale()
     wall = _wall_at_middle(reach, t_off=2.5)
@@ -123,6 +169,43 @@ def test_contact_state_machine_on_a_fake_clock():
         ctl._update_contact(t, 0.0005)
         t += 0.001
     assert ctl.alpha == 0.0 and not ctl.frozen
+
+
+def test_direction_test_on_a_fake_clock():
+    """Momentum gained along gravity (a toy) raises no suspicion; momentum gained against the
+    path's horizontal direction does: the estimate freezes at once, and contact is declared at
+    the lower ``direction_deviation`` instead of ``contact_deviation``."""
+    ts = TimeScale()
+    ctl = ImpedanceController(time_scale=ts, direction_impulse=0.009, direction_window=0.04,
+                              direction_deviation=0.001, contact_deviation=0.002)
+    path = np.array([0.03, 0.01, 0.0])  # moving right (and a little up), m/s
+    t, toy = 0.0, np.zeros(3)
+    for _ in range(100):  # a toy: 0.5 N s of downward momentum per second, for 0.1 s
+        toy[1] -= 0.5 * 0.001 / 1e-4  # counts s/m
+        ctl._update_contact(t, 0.0008, ctl._opposing_impulse(t, toy, path))
+        t += 0.001
+    assert not ctl.suspect and ctl.contact == FREE and ctl._wary == pytest.approx(
+        max(0.0, _smooth_wary(ctl, 0.0008)))
+    blocked = toy.copy()
+    for _ in range(40):  # blocked: the loop gains momentum against the motion (to the left)
+        blocked[0] -= 0.3 * 0.001 / 1e-4
+        ctl._update_contact(t, 0.0008, ctl._opposing_impulse(t, blocked, path))
+        t += 0.001
+    assert ctl.suspect and ctl._wary == 1.0 and ctl.contact == FREE  # frozen, not yet in contact
+    for _ in range(11):  # 1.2 mm > direction_deviation for detect_time: contact
+        ctl._update_contact(t, 0.0012, ctl._opposing_impulse(t, blocked, path))
+        t += 0.001
+    assert ctl.contact == CONTACT and "contact" in ts.holds
+    # a near-vertical path: no horizontal direction to oppose, so no evidence either way
+    still = ImpedanceController(direction_impulse=0.009)
+    assert still._opposing_impulse(0.0, np.zeros(3), np.array([0.0, 0.03, 0.0])) == 0.0
+    assert still._opposing_impulse(0.05, np.array([-1e3, 0.0, 0.0]), np.array([0.001, 0.03, 0.0])) == 0.0
+
+
+def _smooth_wary(ctl, dev):
+    e_w = 0.25 * ctl.contact_deviation
+    u = min(max((dev - e_w) / (ctl.contact_deviation - e_w), 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
 
 
 def test_gains_from_the_task(reach):

@@ -20,26 +20,48 @@ it counts the readings' own times):
 
 * **free -> contact** when :math:`\lVert e\rVert > e_{on}` for ``detect_time``: the payload
   estimate freezes (it must not learn the obstacle as a toy) *at the value it had when the
-  deviation was last below* :math:`e_{on}/4` (what it learned from the obstacle while the
-  deviation grew is undone: pushed against a wall, the adaptive law would take the wall for
-  a heavier toy within the detection time), :math:`\alpha` ramps to 1 and
-  the replay's :class:`~falconlfd.timescale.TimeScale` is held (``"contact"``): the
-  reference ramps to a stop over ``pause_time``, so the spring stops winding up.
+  deviation was last below* ``calm_deviation`` (0.3 mm; what it learned from the obstacle while
+  the deviation grew is undone: pushed against a wall, the adaptive law would take the wall for
+  a heavier toy within the detection time), :math:`\alpha` ramps to 1 and the replay's
+  :class:`~falconlfd.timescale.TimeScale` is held (``"contact"``): the reference ramps to a stop
+  over ``pause_time``, so the spring stops winding up. :math:`e_{on}` is ``contact_deviation``
+  (2 mm), or ``direction_deviation`` (1 mm) while the direction test suspects an obstacle.
+* **the direction test** (``direction_impulse``): a toy only adds weight, a force along
+  gravity (-y); a blocking obstacle pushes against the motion. Free, the closed loop is
+  :math:`\hat M_x \dot s + (S_x + K_d) s = f` with :math:`f` every force the model does not
+  predict (a toy's weight, an obstacle's push) and :math:`S_x + K_d` small beside
+  :math:`\hat M_x\Lambda`, so the loop's momentum :math:`p = \hat M_x s` is the impulse of
+  :math:`f` (a generalized-momentum observer with the model's own mass matrix; the integral of
+  :math:`(S_x + K_d)s` is left out). The statistic is the momentum gained over
+  ``direction_window`` (40 ms) that is horizontal (not along gravity) and opposes the
+  horizontal direction of the path,
+  :math:`-(\Delta p_x t_x + \Delta p_z t_z)/\lVert(t_x, t_z)\rVert`, :math:`t = \dot x_d`
+  (0 when the reference rests or the path is within 6 degrees of vertical: then there is no
+  horizontal motion to oppose and a wall across the path pushes along gravity like a toy).
+  Above ``direction_impulse`` (9 mN s) the grip is *suspected* blocked: the estimate freezes
+  at once and contact is declared at ``direction_deviation``; the suspicion lapses after
+  ``suspect_time`` (0.1 s) if no contact follows. Between ``(1 - direction_soft)`` times the
+  threshold and the threshold the adaptation is slowed by a smoothstep of the statistic.
 * **giving way before contact is declared** (``soften``): while free,
   :math:`\alpha \ge \beta((\lVert e\rVert - e_{on}/2)/(e_{on}/2))` (cubic smoothstep,
   0 below :math:`e_{on}/2` = 1 mm, which free tracking with a toy barely reaches): the law
   is already compliant by the time contact is declared. The adaptation rate is scaled by
-  :math:`1 - \max(\alpha, w)`, :math:`w = \beta((\lVert e\rVert - e_{on}/4)/(3e_{on}/4))`:
-  the estimate learns more slowly as the deviation grows (measured: it cuts the estimate's
-  rise before detection from 21 % to 16 % and costs 10 % of free tracking RMS).
+  :math:`1 - \max(\alpha, w)`, :math:`w = \beta((\lVert e\rVert - e_{on}/4)/(3e_{on}/4))`
+  (``wary``), or by the direction test's weight when that is larger: the estimate learns
+  more slowly as the deviation grows.
 * **contact -> free** when :math:`\lVert e\rVert < e_{off}` for ``release_time`` (the
   obstacle went away and the spring brought the grip back to the paused reference): the
   hold is released (the replay resumes, ramping up), :math:`\alpha` ramps to 0, and the
   estimate adapts again once :math:`\alpha` is back to 0.
 
 :math:`e_{on}` (2 mm) is about twice the largest deviation of free tracking in the paper's
-experiment with a 40 g toy added and removed (1.1 mm, ``make demo``), so a toy is not taken
-for an obstacle; a blocked reference moving at :math:`v` crosses it after :math:`e_{on}/v`.
+experiment with a 40 g toy added and removed (0.6-0.7 mm, ``make demo``) and above that of a
+60 g toy, so a toy is not taken for an obstacle; a blocked reference moving at :math:`v`
+crosses it after :math:`e_{on}/v` (1 mm, half that, when the direction test suspects).
+The mass adapts 3 times as fast as at the paper's rate (``mass_gain_factor=3``; the plain
+law's default is 4): measured, 4 let the estimate rise up to 32-44 % before detection against
+a soft wall early in the reach, 3 up to 18-36 %, for free tracking 1.14-1.17 times the plain
+law's RMS error instead of 1.01-1.09 (docs/control.md).
 
 Stiffness and damping from the task (:meth:`ImpedanceController.for_task`). Free, the
 adaptive law is stiff (its feed-forward :math:`S_x \dot x_r` with :math:`\dot x_r = \dot
@@ -65,6 +87,7 @@ hand, a table) can be driven unstable by it.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -147,6 +170,22 @@ class ImpedanceController(TrackingController):
         the time scale's quintic ramp over 0.1 s has the peak rate of change (1.875 / 0.1 s) of
         the earlier cubic over 0.08 s (1.5 / 0.08 s), so the reference's acceleration on
         resuming mid-path, and the estimate's transient after it, stay as they were.
+    soften, wary : bool
+        Give way (alpha), and slow the adaptation, as the deviation grows before contact.
+    mass_gain_factor : float
+        The adaptive law's mass adaptation gain relative to the paper's (3; module docstring).
+    calm_deviation : float
+        Deviation (m) below which the estimate is remembered for the rollback at contact.
+    direction_impulse : float or None
+        Threshold (N s) of the direction test's statistic (module docstring); None: no test.
+    direction_window : float
+        Window (s) over which the momentum gained is measured.
+    direction_soft : float
+        Share in [0, 1) of the threshold below it over which the adaptation is already slowed.
+    direction_deviation : float
+        :math:`e_{on}` (m) while an obstacle is suspected.
+    suspect_time : float
+        Seconds a suspicion lasts without contact.
     **options
         The adaptive law's options (:class:`~falconlfd.control.TrackingController`).
 
@@ -160,6 +199,12 @@ class ImpedanceController(TrackingController):
         Whether the payload estimate is frozen.
     events : list of (float, str)
         Times (s, the readings' clock) of ``"contact"``, ``"release"``, ``"adapting"``.
+    suspect : bool
+        Whether the direction test suspects an obstacle now (the estimate is frozen).
+    suspicions : int
+        How many times it did since the reset.
+    opposing_impulse : float
+        The direction test's last statistic (N s).
     """
 
     name = "impedance"
@@ -168,20 +213,32 @@ class ImpedanceController(TrackingController):
                  contact_stiffness: float = 100.0, contact_damping: float = 10.0,
                  contact_deviation: float = 0.002, release_deviation: float = 0.001,
                  detect_time: float = 0.01, release_time: float = 0.1, blend_time: float = 0.08,
-                 pause_time: float = 0.1, soften: bool = True, **options) -> None:
-        # the paper's adaptation rate: at the tracking law's 4 x, the push into a wall is read as
-        # mass before the pause freezes the estimate (contact force peak 2.16 N instead of < 2 N)
-        options.setdefault("mass_gain_factor", 1.0)
-        super().__init__(params, **options)
-        for name, val in (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
-                          ("release_deviation", release_deviation), ("blend_time", blend_time),
-                          ("pause_time", pause_time)):
+                 pause_time: float = 0.1, soften: bool = True, wary: bool = True,
+                 mass_gain_factor: float = 3.0, calm_deviation: float = 0.0003,
+                 direction_impulse: float | None = 0.009, direction_window: float = 0.04,
+                 direction_soft: float = 0.7, direction_deviation: float = 0.001, suspect_time: float = 0.1,
+                 **options) -> None:
+        super().__init__(params, mass_gain_factor=mass_gain_factor, **options)
+        positive = (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
+                    ("release_deviation", release_deviation), ("blend_time", blend_time),
+                    ("pause_time", pause_time), ("calm_deviation", calm_deviation),
+                    ("direction_window", direction_window), ("direction_deviation", direction_deviation),
+                    ("suspect_time", suspect_time))
+        if direction_impulse is not None:  # None: the direction test is off
+            positive += (("direction_impulse", direction_impulse),)
+        for name, val in positive:
             if not (math.isfinite(val) and val > 0):
                 raise InputError(f"{name} must be a positive number, got {val!r}")
         for name, val in (("contact_damping", contact_damping), ("detect_time", detect_time),
                           ("release_time", release_time)):
             if not (math.isfinite(val) and val >= 0):
                 raise InputError(f"{name} must be a non-negative number, got {val!r}")
+        if not (0.0 <= direction_soft < 1.0):
+            raise InputError(f"direction_soft must be in [0, 1), got {direction_soft!r}")
+        if not (calm_deviation < direction_deviation <= contact_deviation):
+            raise InputError(f"the deviations must be ordered calm_deviation ({calm_deviation!r} m) < "
+                             f"direction_deviation ({direction_deviation!r} m) <= contact_deviation "
+                             f"({contact_deviation!r} m)")
         if release_deviation >= contact_deviation:
             raise InputError(f"release_deviation ({release_deviation!r} m) must be below contact_deviation "
                              f"({contact_deviation!r} m): the two thresholds are a hysteresis")
@@ -195,8 +252,14 @@ class ImpedanceController(TrackingController):
         self.blend_time = float(blend_time)
         self.pause_time = float(pause_time)
         self.soften = bool(soften)
+        self.wary = bool(wary)
         #: Below this deviation the estimate is remembered; at contact it is rolled back to it.
-        self.calm_deviation = 0.25 * self.contact_deviation
+        self.calm_deviation = float(calm_deviation)
+        self.direction_impulse = None if direction_impulse is None else float(direction_impulse)
+        self.direction_window = float(direction_window)
+        self.direction_soft = float(direction_soft)
+        self.direction_deviation = float(direction_deviation)
+        self.suspect_time = float(suspect_time)
         self._tau_c = np.empty(3)
         self._e_c = np.empty(3)
         self._init_contact()
@@ -237,6 +300,11 @@ class ImpedanceController(TrackingController):
         self._gamma_calm = self.gamma_hat  # the estimate when the deviation was last small
         self._wary = 0.0  # how much the adaptation is slowed by the deviation (0 none, 1 stopped)
         self.events: list[tuple[float, str]] = []
+        self.suspect = False  # the disturbance's direction says obstacle, not toy (adaptation frozen)
+        self._suspect_t0 = math.nan
+        self.suspicions = 0
+        self.opposing_impulse = 0.0  # N s, the last direction test's statistic
+        self._p_hist: deque = deque()
 
     def reset(self, reading: Reading) -> None:
         super().reset(reading)
@@ -247,18 +315,48 @@ class ImpedanceController(TrackingController):
     def _set_alpha_target(self, t: float, target: float) -> None:
         self._alpha_from, self._alpha_to, self._alpha_t0 = self.alpha, target, t
 
-    def _update_contact(self, t: float, dev: float) -> None:
-        if self.contact == FREE and dev <= self.calm_deviation:
+    def _opposing_impulse(self, t: float, p, xd_d) -> float:
+        """Direction test: the momentum gained over ``direction_window`` that is not along gravity
+        and opposes the path's horizontal direction (N s; 0 when the path is near vertical or
+        the reference rests). A toy only adds momentum along gravity (-y)."""
+        hist = self._p_hist
+        hist.append((t, p[0], p[1], p[2]))
+        while len(hist) > 1 and t - hist[0][0] > self.direction_window:
+            hist.popleft()
+        _, p0x, _, p0z = hist[0]
+        tx, tz = float(xd_d[0]), float(xd_d[2])
+        nh = math.sqrt(tx * tx + tz * tz)
+        speed = math.sqrt(nh * nh + float(xd_d[1]) ** 2)
+        if speed < self.rest_speed or nh < 0.1 * speed:
+            return 0.0
+        return -((p[0] - p0x) * tx + (p[2] - p0z) * tz) / nh * NEWTON_METRES_PER_COUNT
+
+    def _update_contact(self, t: float, dev: float, opposing: float = 0.0) -> None:
+        if self.contact == FREE and dev <= self.calm_deviation and not self.suspect:
             self._gamma_calm = self.gamma_hat
-        e_w = self.calm_deviation
-        self._wary = _smooth((dev - e_w) / (self.contact_deviation - e_w)) \
+        self.opposing_impulse = opposing
+        if self.contact == FREE and self.direction_impulse is not None:
+            if not self.suspect and opposing > self.direction_impulse:
+                self.suspect, self._suspect_t0 = True, t
+                self.suspicions += 1
+            elif self.suspect and t - self._suspect_t0 >= self.suspect_time:
+                self.suspect = False
+        e_w = 0.25 * self.contact_deviation
+        self._wary = (_smooth((dev - e_w) / (self.contact_deviation - e_w)) if self.wary else 0.0) \
             if self.contact == FREE else 1.0
+        if self.suspect:
+            self._wary = 1.0
+        elif self.direction_impulse is not None and self.direction_soft > 0.0:  # slows as the evidence grows
+            p0 = (1.0 - self.direction_soft) * self.direction_impulse
+            self._wary = max(self._wary, _smooth((opposing - p0) / (self.direction_impulse - p0)))
         if self.contact == FREE:
-            if dev > self.contact_deviation:
+            e_on = self.direction_deviation if self.suspect else self.contact_deviation
+            if dev > e_on:
                 if self._dwell_t0 != self._dwell_t0:
                     self._dwell_t0 = t
                 if t - self._dwell_t0 >= self.detect_time:
                     self.contact = CONTACT
+                    self.suspect = False
                     self.frozen = True
                     self.gamma_hat = self._gamma_calm  # undo what the obstacle taught it
                     self._dwell_t0 = math.nan
@@ -309,5 +407,11 @@ class ImpedanceController(TrackingController):
             tau = (1.0 - a) * tau + a * self._tau_c
             self.state.tau = tau
         e = self.state.e
-        self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]))
+        opposing = 0.0
+        if self.direction_impulse is not None:
+            J, s = self._J, self.state.s
+            js = J @ s
+            p = self.params.c_I * (J.T @ js) + self.m_hat * s  # M_x_hat s, the loop's momentum
+            opposing = self._opposing_impulse(reading.t, p, xd_d)
+        self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), opposing)
         return self.state.tau
