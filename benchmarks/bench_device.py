@@ -34,6 +34,7 @@ import time
 import numpy as np
 
 from _harness import Row, per_call, verdict
+from _phases import spin_gaps, steal_seconds, summary, trace_replay, worst_cycles
 from falconlfd import dynamics as dyn
 from falconlfd.control import make_controller
 from falconlfd.device import emulated_falcon
@@ -41,7 +42,7 @@ from falconlfd.device.falcon import FalconDevice
 from falconlfd.device.protocol import decode_status, encode_command, encode_status
 from falconlfd.loop import LATE_FRACTION, PHASE_TRAJECTORY, run_replay
 from falconlfd.loop._realtime import _Pacer, _realtime_context
-from falconlfd.safety import SafetyLimits, SafetyStop
+from falconlfd.safety import SafePlant, SafetyLimits, SafetyStop
 from falconlfd.trajectory import minimum_jerk_trajectory
 from falconlfd.units import model_to_firmware
 
@@ -110,18 +111,36 @@ def _paper_trajectory():
     return _demonstrate(Scenario())[2]
 
 
+_START = (0.0, -0.03, 0.11)
+
+
+def _long_plant():
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, link_options={"p0": _START})
+    return SafePlant(dev, SafetyLimits(watchdog=None)), dev
+
+
 def long_run(seconds: float):
     """A real-time replay of ``seconds`` against the emulated Falcon (watchdog off: the whole
-    schedule is measured rather than stopped at the first late cycle)."""
-    start = (0.0, -0.03, 0.11)
-    dev = emulated_falcon(seed=0, homed=True, realtime=True, link_options={"p0": start})
-    traj = minimum_jerk_trajectory(start, (0.0, 0.03, 0.13), seconds - 0.5, rate=1000.0)
-    ru0 = resource.getrusage(resource.RUSAGE_SELF)
-    log = run_replay(dev, make_controller("adaptive"), traj, settle=0.5, approach=0,
-                     safety=SafetyLimits(watchdog=None))
-    ru1 = resource.getrusage(resource.RUSAGE_SELF)
+    schedule is measured rather than stopped at the first late cycle). Returns the log and
+    what the process went through meanwhile: involuntary context switches, minor and major
+    page faults, steal time per CPU (s)."""
+    safe, dev = _long_plant()
+    traj = minimum_jerk_trajectory(_START, (0.0, 0.03, 0.13), seconds - 0.5, rate=1000.0)
+    ru0, st0 = resource.getrusage(resource.RUSAGE_SELF), steal_seconds()
+    log = run_replay(safe, make_controller("adaptive"), traj, settle=0.5, approach=0)
+    ru1, st1 = resource.getrusage(resource.RUSAGE_SELF), steal_seconds()
     dev.close()
-    return log, ru1.ru_nivcsw - ru0.ru_nivcsw
+    return log, {"nivcsw": ru1.ru_nivcsw - ru0.ru_nivcsw, "minflt": ru1.ru_minflt - ru0.ru_minflt,
+                 "majflt": ru1.ru_majflt - ru0.ru_majflt,
+                 "steal": [b - a for a, b in zip(st0, st1, strict=True)]}
+
+
+def traced_run(seconds: float):
+    """The long run's replay, shorter, with every phase of every cycle timed (wall and the
+    thread's CPU time): where the slow cycles lose their time."""
+    traj = minimum_jerk_trajectory(_START, (0.0, 0.03, 0.13), seconds - 0.5, rate=1000.0)
+    log, tr, _ = trace_replay(_long_plant, make_controller("adaptive"), traj, settle=0.5, approach=0)
+    return log, tr
 
 
 def _tracking_rms(log) -> float:
@@ -182,9 +201,11 @@ def run(seconds: float = SECONDS, baseline: float = BASELINE, replays: int = REP
                     "us"))
     rows.extend(_per_cycle_costs())
 
-    # the long run beside the sleep-only baseline
+    # the long run beside the sleep-only baseline and a bare spin loop (what the VM steals)
     b = sleep_only_baseline(baseline)
-    log, preempted = long_run(seconds)
+    spin = spin_gaps(min(baseline, 20.0))
+    log, proc = long_run(seconds)
+    preempted = proc["nivcsw"]
     st = log.period_stats()
     sched = ("SCHED_FIFO" if log.meta.get("sched_fifo") else "SCHED_OTHER") + \
         (", gc off" if log.meta.get("gc_disabled") else "")
@@ -204,6 +225,31 @@ def run(seconds: float = SECONDS, baseline: float = BASELINE, replays: int = REP
                     f"p99 {st['compute_p99'] * 1e6:.0f} us, max {st['compute_max'] * 1e6:.0f} us"))
     rows.append(Row("device", "  involuntary context switches during the run", preempted, "",
                     "preemptions by other processes"))
+    stolen = proc["steal"]
+    per_cpu = ", ".join(f"{v * 1e3:.0f}" for v in stolen)
+    rows.append(Row("device", "  steal time during the run (/proc/stat), busiest CPU",
+                    max(stolen, default=0) * 1e3, "ms", f"per CPU {per_cpu} ms in {seconds:.0f} s; "
+                    f"memory locked: {bool(log.meta.get('mlocked'))}; page faults during the run: "
+                    f"{proc['minflt']} minor, {proc['majflt']} major"))
+    rows.append(Row("device", f"bare spin loop, no work ({spin['spun']:.0f} s spinning, same process state): "
+                    "longest gap", spin["max_gap"] * 1e6, "us",
+                    f"{spin['gaps']} gaps > 200 us, {spin['gap_time'] * 1e3:.1f} ms in all, "
+                    f"{spin['stolen'] * 1e3:.1f} ms of it off the CPU (stolen by the VM: neither running "
+                    f"nor preempted; {spin['nivcsw']} involuntary switches)"))
+    # where the slow cycles lose their time: every phase of every cycle timed
+    tlog, tr = traced_run(min(seconds, 20.0))
+    ts = summary(tlog, tr)
+    worst = worst_cycles(tlog, tr, 1)
+    frac = ts["slow_cpu_us"] / ts["slow_wall_us"] if ts["slow_wall_us"] else float("nan")
+    note = ""
+    if worst:
+        w = worst[0]
+        note = (f"; the slowest ({w['compute_us'] / 1e3:.2f} ms) lost it in {w['phase']}: "
+                f"{w['phase_wall_us']:.0f} us of which {w['phase_cpu_us']:.0f} us on the CPU, "
+                f"{w['minflt']} page faults, {w['nivcsw']} preemptions")
+    rows.append(Row("device", f"traced run ({min(seconds, 20.0):.0f} s, every phase timed): cycles with "
+                    "> 0.5 ms of work", ts["slow_cycles"], "", f"their time on the CPU {frac:.0%} of their "
+                    f"wall time{note}"))
 
     # replays in a row, default safety limits
     traj = _paper_trajectory()

@@ -1,19 +1,20 @@
 """The real-time schedule: the pacer (sleep-then-spin on an injectable clock), and the
 process state a real-time run holds while it lasts (GC off, 1 ns timer slack, SCHED_FIFO,
-SIGTERM and SIGHUP as ``KeyboardInterrupt``)."""
+memory locked, SIGTERM and SIGHUP as ``KeyboardInterrupt``)."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
 import ctypes.util
+import errno
 import gc
 import os
 import signal
 import threading
 from collections.abc import Callable, Iterator
 
-from ..clock import as_clock
+from ..clock import SYSTEM_CLOCK, as_clock
 
 #: Default lead time of the busy wait before each deadline (s).
 SPIN = 0.0004
@@ -25,14 +26,36 @@ MAX_BEHIND = 3
 LATE_FRACTION = 0.5
 
 _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+#: mlockall flags (Linux): the pages mapped now and every page mapped later
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def _lock_memory(libc, meta: dict) -> bool:
+    """Best effort ``mlockall(MCL_CURRENT | MCL_FUTURE)``: every page of the process is
+    faulted in now and kept resident (no page fault, no reclaim of the interpreter's or the
+    libraries' code during the run). Needs ``CAP_IPC_LOCK`` (root) or a large enough
+    ``ulimit -l``; else ``meta["mlock_error"]`` says why. True when locked."""
+    if libc is None or not hasattr(libc, "mlockall"):
+        meta["mlock_error"] = "mlockall is not available"
+        return False
+    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+        meta["mlocked"] = True
+        return True
+    err = ctypes.get_errno()
+    meta["mlock_error"] = f"{errno.errorcode.get(err, err)}: {os.strerror(err)}"
+    return False
 
 
 @contextlib.contextmanager
-def _realtime_context(enabled: bool, priority: int | None, meta: dict) -> Iterator[None]:
-    """GC off, timer slack 1 ns, SCHED_FIFO when permitted; all restored on exit."""
+def _realtime_context(enabled: bool, priority: int | None, meta: dict,
+                      lock_memory: bool = True) -> Iterator[None]:
+    """GC off, timer slack 1 ns, SCHED_FIFO when permitted, memory locked
+    (``lock_memory``: a run on the machine's clock; a run on a fake clock skips the
+    ~0.1 s it takes); all restored on exit."""
     meta.setdefault("gc_disabled", False)
     meta.setdefault("sched_fifo", False)
     meta.setdefault("timer_slack_ns", -1)
+    meta.setdefault("mlocked", False)
     if not enabled:
         yield
         return
@@ -47,6 +70,10 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict) -> Iterat
         old_slack = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
         if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
             meta["timer_slack_ns"] = 1
+    locked = False
+    if lock_memory:
+        with contextlib.suppress(Exception):
+            locked = _lock_memory(libc, meta)
     old_policy = None
     if priority is not None and hasattr(os, "sched_setscheduler"):
         try:
@@ -59,6 +86,9 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict) -> Iterat
     try:
         yield
     finally:
+        if locked:
+            with contextlib.suppress(Exception):
+                libc.munlockall()
         if old_policy is not None:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, old_policy[0], old_policy[1])
@@ -162,6 +192,11 @@ class _Pacer:
         self.t0 = self.deadline
         self.slot = 0
         self.skipped = 0
+
+    @property
+    def on_machine_clock(self) -> bool:
+        """Whether the schedule runs on the machine's clock (not a fake one)."""
+        return self.clock is SYSTEM_CLOCK
 
     def start(self) -> int:
         self.t0 = self.deadline = self.clock.now_ns()

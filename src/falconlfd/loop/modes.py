@@ -158,7 +158,8 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     exc_out: BaseException | None = None
     link = _LinkCounter(plant)
     started, stepped, k, now, prev, r = False, True, 0, 0, 0, None
-    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
+    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta,
+                                                              pacer.on_machine_clock):
         try:
             r = plant.reset()
             _check_homed(r, plant)
@@ -382,7 +383,8 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     started, stepped, k, now, prev, r = False, True, 0, 0, 0, None
     samples = 0
     demo = None
-    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta):
+    with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta,
+                                                              pacer.on_machine_clock):
         if plant.realtime:  # the journal's writes and fsyncs on a thread of their own
             recorder = _RecorderWriter(recorder)
             log.meta["recorder_thread"] = True

@@ -79,7 +79,8 @@ def run_program(plant, controller, program: Program, *, safety=None, stop=None,
     overruns = 0
     reason = "program"
     exc_out: BaseException | None = None
-    with _terminate_as_interrupt(meta), _realtime_context(plant.realtime, realtime_priority, meta):
+    with _terminate_as_interrupt(meta), _realtime_context(plant.realtime, realtime_priority, meta,
+                                                          pacer.on_machine_clock):
         try:
             r = plant.reset()
             _check_homed(r, plant)

@@ -1,0 +1,103 @@
+"""The process state of a real-time run: memory locked while it lasts (best effort), and
+everything restored afterwards; a run on a fake clock does not lock."""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import sys
+
+import numpy as np
+import pytest
+
+from falconlfd.clock import FakeClock
+from falconlfd.control import make_controller
+from falconlfd.device import emulated_falcon
+from falconlfd.loop import run_replay
+from falconlfd.loop._realtime import _MCL_CURRENT, _MCL_FUTURE, _lock_memory, _realtime_context
+from falconlfd.trajectory import minimum_jerk_trajectory
+
+HOME = (0.0, 0.0, 0.11)
+
+
+class _Libc:
+    """A libc whose mlockall answers ``result`` (and sets ``err`` as errno on failure)."""
+
+    def __init__(self, result: int, err: int = 0) -> None:
+        self.result, self.err, self.calls, self.unlocked = result, err, [], 0
+
+    def mlockall(self, flags):
+        self.calls.append(flags)
+        if self.result != 0:
+            ctypes.set_errno(self.err)
+        return self.result
+
+    def munlockall(self):
+        self.unlocked += 1
+        return 0
+
+
+def test_lock_memory_asks_for_current_and_future_pages():
+    libc, meta = _Libc(0), {}
+    assert _lock_memory(libc, meta) is True
+    assert libc.calls == [_MCL_CURRENT | _MCL_FUTURE] and meta["mlocked"] is True
+
+
+def test_lock_memory_failure_is_reported_not_raised():
+    libc, meta = _Libc(-1, errno.EPERM), {}
+    assert _lock_memory(libc, meta) is False
+    assert "mlocked" not in meta
+    assert meta["mlock_error"].startswith("EPERM")
+    meta = {}
+    assert _lock_memory(None, meta) is False and "not available" in meta["mlock_error"]
+
+
+def test_realtime_context_skips_the_lock_when_asked():
+    meta: dict = {}
+    with _realtime_context(True, None, meta, lock_memory=False):
+        assert meta["mlocked"] is False and "mlock_error" not in meta
+    meta = {}
+    with _realtime_context(False, None, meta):
+        assert meta["mlocked"] is False
+
+
+def _locked_kib() -> int | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmLck:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def test_real_time_run_on_a_fake_clock_does_not_lock_memory():
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock,
+                          link_options={"reply_latency": 0.0002})
+    traj = minimum_jerk_trajectory(HOME, (0.0, 0.01, 0.12), 0.05, rate=1000.0)
+    log = run_replay(dev, make_controller("adaptive"), traj, approach=0, clock=clock)
+    assert log.meta["mlocked"] is False and "mlock_error" not in log.meta
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VmLck is Linux's")
+def test_real_time_run_locks_memory_while_it_lasts_and_unlocks_after():
+    before = _locked_kib()
+    seen = []
+    dev = emulated_falcon(seed=0, homed=True, realtime=True)
+    traj = minimum_jerk_trajectory(HOME, (0.0, 0.01, 0.12), 0.03, rate=1000.0)
+
+    def on_cycle(log, k):
+        if k == 1:
+            seen.append(_locked_kib())
+
+    log = run_replay(dev, make_controller("adaptive"), traj, approach=0, on_cycle=on_cycle)
+    assert log.meta["stop_reason"] == "completed"
+    if log.meta["mlocked"]:  # permitted (root, CAP_IPC_LOCK or a large ulimit -l)
+        assert seen and seen[0] is not None and seen[0] > 0
+        assert "mlock_error" not in log.meta
+    else:  # refused: said why, and the run went on all the same
+        assert log.meta["mlock_error"]
+    assert _locked_kib() == before  # nothing stays locked after the run
+    assert np.all(np.isfinite(log.x))
