@@ -16,8 +16,9 @@ queue, shown separately by the process's involuntary context switches). The emul
 Falcon runs inline, on the loop's thread (its simulator steps inside ``link.write``):
 a stall of the emulated device shows in that phase, not as a lost reply.
 
-Wrapping costs about 3 us per phase (two clock reads and two thread-time reads), so the
-traced run is a diagnosis, not the figure the bench reports as its timing.
+Wrapping costs about 5 us per phase (two clock reads and two thread-time reads, a system
+call each) and two ``getrusage`` calls per cycle, about 50 us of a cycle in all: the traced
+run is a diagnosis, not the figure the bench reports as its timing.
 """
 
 from __future__ import annotations

@@ -14,40 +14,54 @@ from falconlfd.clock import FakeClock
 from falconlfd.control import make_controller
 from falconlfd.device import emulated_falcon
 from falconlfd.loop import run_replay
-from falconlfd.loop._realtime import _MCL_CURRENT, _MCL_FUTURE, _lock_memory, _realtime_context
+from falconlfd.loop._realtime import (
+    _MCL_CURRENT,
+    _MCL_FUTURE,
+    _MCL_ONFAULT,
+    _lock_memory,
+    _realtime_context,
+)
 from falconlfd.trajectory import minimum_jerk_trajectory
 
 HOME = (0.0, 0.0, 0.11)
 
 
 class _Libc:
-    """A libc whose mlockall answers ``result`` (and sets ``err`` as errno on failure)."""
+    """A libc whose successive mlockall calls answer ``results`` (setting ``err`` as errno
+    on a failure)."""
 
-    def __init__(self, result: int, err: int = 0) -> None:
-        self.result, self.err, self.calls, self.unlocked = result, err, [], 0
+    def __init__(self, *results: int, err: int = 0) -> None:
+        self.results, self.err, self.calls, self.unlocked = list(results), err, [], 0
 
     def mlockall(self, flags):
         self.calls.append(flags)
-        if self.result != 0:
+        result = self.results.pop(0)
+        if result != 0:
             ctypes.set_errno(self.err)
-        return self.result
+        return result
 
     def munlockall(self):
         self.unlocked += 1
         return 0
 
 
-def test_lock_memory_asks_for_current_and_future_pages():
-    libc, meta = _Libc(0), {}
+def test_lock_memory_locks_current_pages_then_future_pages_on_first_use():
+    # not MCL_FUTURE alone: it would fault in each new 1 MiB arena of the interpreter at once
+    libc, meta = _Libc(0, 0), {}
     assert _lock_memory(libc, meta) is True
-    assert libc.calls == [_MCL_CURRENT | _MCL_FUTURE] and meta["mlocked"] is True
+    assert libc.calls == [_MCL_CURRENT, _MCL_FUTURE | _MCL_ONFAULT] and meta["mlocked"] is True
+    assert "mlock_error" not in meta and "mlock_future_error" not in meta
 
 
 def test_lock_memory_failure_is_reported_not_raised():
-    libc, meta = _Libc(-1, errno.EPERM), {}
+    libc, meta = _Libc(-1, err=errno.EPERM), {}
     assert _lock_memory(libc, meta) is False
+    assert libc.calls == [_MCL_CURRENT]  # nothing more tried
     assert "mlocked" not in meta
     assert meta["mlock_error"].startswith("EPERM")
+    libc, meta = _Libc(0, -1, err=errno.EINVAL), {}  # a kernel without MCL_ONFAULT
+    assert _lock_memory(libc, meta) is True and meta["mlocked"] is True
+    assert meta["mlock_future_error"].startswith("EINVAL")
     meta = {}
     assert _lock_memory(None, meta) is False and "not available" in meta["mlock_error"]
 

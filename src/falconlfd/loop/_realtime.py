@@ -26,24 +26,30 @@ MAX_BEHIND = 3
 LATE_FRACTION = 0.5
 
 _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
-#: mlockall flags (Linux): the pages mapped now and every page mapped later
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: mlockall flags (Linux): the pages mapped now, the pages mapped later, lock those on first use
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
 
 def _lock_memory(libc, meta: dict) -> bool:
-    """Best effort ``mlockall(MCL_CURRENT | MCL_FUTURE)``: every page of the process is
-    faulted in now and kept resident (no page fault, no reclaim of the interpreter's or the
-    libraries' code during the run). Needs ``CAP_IPC_LOCK`` (root) or a large enough
+    """Best effort: ``mlockall(MCL_CURRENT)``, every page mapped now faulted in and kept
+    resident (no page fault, no reclaim of the interpreter's or the libraries' code during
+    the run), then ``mlockall(MCL_FUTURE | MCL_ONFAULT)``, pages mapped later locked as they
+    are first touched. Not ``MCL_FUTURE`` alone: that faults in a whole new mapping at once,
+    and the interpreter maps 1 MiB at a time (an arena of small objects: 256 page faults,
+    about 0.7 ms, in one cycle). Needs ``CAP_IPC_LOCK`` (root) or a large enough
     ``ulimit -l``; else ``meta["mlock_error"]`` says why. True when locked."""
     if libc is None or not hasattr(libc, "mlockall"):
         meta["mlock_error"] = "mlockall is not available"
         return False
-    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
-        meta["mlocked"] = True
-        return True
-    err = ctypes.get_errno()
-    meta["mlock_error"] = f"{errno.errorcode.get(err, err)}: {os.strerror(err)}"
-    return False
+    if libc.mlockall(_MCL_CURRENT) != 0:
+        err = ctypes.get_errno()
+        meta["mlock_error"] = f"{errno.errorcode.get(err, err)}: {os.strerror(err)}"
+        return False
+    meta["mlocked"] = True
+    if libc.mlockall(_MCL_FUTURE | _MCL_ONFAULT) != 0:  # a kernel before 4.4: the current pages only
+        err = ctypes.get_errno()
+        meta["mlock_future_error"] = f"{errno.errorcode.get(err, err)}: {os.strerror(err)}"
+    return True
 
 
 @contextlib.contextmanager
