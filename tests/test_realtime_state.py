@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import gc
 import sys
 
 import numpy as np
@@ -73,6 +74,21 @@ def test_realtime_context_skips_the_lock_when_asked():
     meta = {}
     with _realtime_context(False, None, meta):
         assert meta["mlocked"] is False
+
+
+def test_an_interrupt_during_the_setup_restores_the_process_state(monkeypatch):
+    from falconlfd.loop import _realtime
+
+    def interrupted(libc, meta):  # Ctrl-C while the memory is being locked
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_realtime, "_lock_memory", interrupted)
+    gc.enable()
+    meta: dict = {}
+    with pytest.raises(KeyboardInterrupt), _realtime_context(True, None, meta):
+        pass
+    assert meta["gc_disabled"] is True  # it had been switched off ...
+    assert gc.isenabled()  # ... and is on again
 
 
 def _locked_kib() -> int | None:

@@ -66,33 +66,33 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict,
         yield
         return
     gc_was = gc.isenabled()
-    gc.collect()
-    gc.disable()
-    meta["gc_disabled"] = True
+    meta["mlocked"] = False
     libc = None
     old_slack = None
-    with contextlib.suppress(Exception):
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        old_slack = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
-        if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
-            meta["timer_slack_ns"] = 1
-    locked = False
-    if lock_memory:
-        with contextlib.suppress(Exception):
-            locked = _lock_memory(libc, meta)
     old_policy = None
-    if priority is not None and hasattr(os, "sched_setscheduler"):
-        try:
-            old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-            meta["sched_fifo"] = True
-        except (OSError, ValueError) as exc:
-            meta["sched_fifo_error"] = f"{type(exc).__name__}: {exc}"
-            old_policy = None
-    try:
+    try:  # every step inside: an interrupt during the setup still restores what was done
+        gc.collect()
+        gc.disable()
+        meta["gc_disabled"] = True
+        with contextlib.suppress(Exception):
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            old_slack = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+            if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+                meta["timer_slack_ns"] = 1
+        if lock_memory:
+            with contextlib.suppress(Exception):
+                _lock_memory(libc, meta)
+        if priority is not None and hasattr(os, "sched_setscheduler"):
+            try:
+                old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+                meta["sched_fifo"] = True
+            except (OSError, ValueError) as exc:
+                meta["sched_fifo_error"] = f"{type(exc).__name__}: {exc}"
+                old_policy = None
         yield
     finally:
-        if locked:
+        if meta.get("mlocked") and libc is not None:
             with contextlib.suppress(Exception):
                 libc.munlockall()
         if old_policy is not None:
