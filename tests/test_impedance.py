@@ -202,6 +202,17 @@ def test_direction_test_on_a_fake_clock():
     assert still._opposing_impulse(0.05, np.array([-1e3, 0.0, 0.0]), np.array([0.001, 0.03, 0.0])) == 0.0
 
 
+def test_loop_momentum_is_the_model_mass_times_s():
+    from falconlfd.control.impedance import loop_momentum
+    from falconlfd.kinematics import inverse_kinematics_and_jacobian
+
+    _, J = inverse_kinematics_and_jacobian(np.array([0.01, -0.02, 0.12]))
+    s = np.array([0.01, -0.03, 0.02])
+    p = np.empty(3)
+    loop_momentum(J, s, 5.5, 886.0, p)
+    np.testing.assert_allclose(p, (5.5 * J.T @ J + 886.0 * np.eye(3)) @ s, rtol=1e-12)
+
+
 def _smooth_wary(ctl, dev):
     e_w = 0.25 * ctl.contact_deviation
     u = min(max((dev - e_w) / (ctl.contact_deviation - e_w), 0.0), 1.0)

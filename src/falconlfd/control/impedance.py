@@ -98,7 +98,7 @@ from ..plant import Reading
 from ..units import NEWTON_METRES_PER_COUNT
 from .controllers import ControllerError, TrackingController
 
-__all__ = ["ImpedanceController", "impedance_step", "CONTACT", "FREE"]
+__all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "CONTACT", "FREE"]
 
 #: Contact states (``ImpedanceController.contact``).
 FREE, CONTACT = 0, 1
@@ -136,6 +136,16 @@ def impedance_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, m_hat, Kc, Bc, eps, eps_
         tau[i] += (c_I * (jxdd + jdxd) + c_d * w + c_m * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI])
                    + c_s * (sd + (1.0 - abs(sd)) * math.tanh(wc / eps_c)))
     return True
+
+
+@K.jit
+def loop_momentum(J, s, c_I, m_hat, p):
+    """The loop's momentum ``p = M_x_hat s = c_I J^T (J s) + m_hat s`` into ``p``."""
+    js0 = J[0, 0] * s[0] + J[0, 1] * s[1] + J[0, 2] * s[2]
+    js1 = J[1, 0] * s[0] + J[1, 1] * s[1] + J[1, 2] * s[2]
+    js2 = J[2, 0] * s[0] + J[2, 1] * s[1] + J[2, 2] * s[2]
+    for i in range(3):
+        p[i] = c_I * (J[0, i] * js0 + J[1, i] * js1 + J[2, i] * js2) + m_hat * s[i]
 
 
 def _smooth(u: float) -> float:
@@ -262,6 +272,7 @@ class ImpedanceController(TrackingController):
         self.suspect_time = float(suspect_time)
         self._tau_c = np.empty(3)
         self._e_c = np.empty(3)
+        self._p = np.empty(3)
         self._init_contact()
 
     @classmethod
@@ -409,9 +420,7 @@ class ImpedanceController(TrackingController):
         e = self.state.e
         opposing = 0.0
         if self.direction_impulse is not None:
-            J, s = self._J, self.state.s
-            js = J @ s
-            p = self.params.c_I * (J.T @ js) + self.m_hat * s  # M_x_hat s, the loop's momentum
-            opposing = self._opposing_impulse(reading.t, p, xd_d)
+            loop_momentum(self._J, self._s, self.params.c_I, self.m_hat, self._p)
+            opposing = self._opposing_impulse(reading.t, self._p, xd_d)
         self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), opposing)
         return self.state.tau
