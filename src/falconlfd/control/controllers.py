@@ -83,6 +83,14 @@ _FLICKER_NOISE = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5])
 #: The monitor starts at the share of 1 tick RMS: noisy until the encoders show otherwise
 #: (a wide band while the grip starts off costs nothing; a narrow one on noise chatters).
 _FLICKER_START = 0.556
+#: Time constant (s) of the composite update's prediction-error term (0: the tracking-error
+#: update alone); docs/control.md, "Noise".
+DEFAULT_COMPOSITE_TIME = 0.2
+#: Prediction error (grams of toy) at which the composite term runs twice as fast: its gain
+#: grows with the error (1 + |error| / this), fast after a toy change, slow on noise.
+DEFAULT_COMPOSITE_GRAMS = 10.0
+#: Cutoff (Hz) of the low-pass both sides of the torque prediction go through.
+DEFAULT_PREDICTION_FILTER_HZ = 10.0
 #: Reference speed (m/s) below which the grip is meant to rest and the adaptation holds.
 DEFAULT_REST_SPEED = 0.002
 #: Seconds of motion after which an estimate flagged uncertain at rest is trusted again.
@@ -98,7 +106,7 @@ PAPER_MASS_GAIN = 972.0 ** 2 / 500.0
 #: The default mass adaptation gain is this many times the paper's: at the paper's rate a
 #: 150 g toy left 0.86 mm RMS and 3.7 mm max on the paper's experiment; 4 times as fast,
 #: 0.37 mm and 2.1 mm, with the 40 g toy 0.13 mm RMS (docs/control.md).
-MASS_GAIN_FACTOR = 4.0
+MASS_GAIN_FACTOR = 1.0
 #: Bits of ControllerState.payload_flags (and the run log's payload_flags column).
 FLAG_HOLDING, FLAG_UNCERTAIN, FLAG_AT_LOWER, FLAG_AT_UPPER = 1, 2, 4, 8
 #: Names accepted by :func:`make_controller`.
@@ -255,6 +263,9 @@ class TrackingController(_Measured):
                  adapt: bool = True, max_toy_grams: float | None = None,
                  min_toy_grams: float = DEFAULT_MIN_TOY_GRAMS, torque_limit: float = DEFAULT_TORQUE_LIMIT,
                  points=None, rate_filter_hz: float = DEFAULT_RATE_FILTER_HZ, noise_monitor: bool = True,
+                 composite_time: float = 0.0,
+                 prediction_filter_hz: float = DEFAULT_PREDICTION_FILTER_HZ, leakage: float = 0.0,
+                 composite_grams: float = DEFAULT_COMPOSITE_GRAMS,
                  rest_speed: float = DEFAULT_REST_SPEED, mass_gain_factor: float = MASS_GAIN_FACTOR,
                  resolve_time: float = DEFAULT_RESOLVE_TIME,
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
@@ -288,10 +299,19 @@ class TrackingController(_Measured):
             raise InputError(f"gamma0 must be in [0, 1], got {gamma0!r}")
         self.gamma_lo = min(self.gamma_lo, float(gamma0))
         for name, v in (("rate_filter_hz", rate_filter_hz), ("rest_speed", rest_speed),
-                        ("resolve_time", resolve_time)):
+                        ("resolve_time", resolve_time), ("composite_time", composite_time),
+                        ("prediction_filter_hz", prediction_filter_hz), ("leakage", leakage)):
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"{name} must be a non-negative number, got {v!r}")
         self.rate_filter_hz = float(rate_filter_hz)
+        if composite_time > 0 and not prediction_filter_hz > 0:
+            raise InputError("the composite update needs prediction_filter_hz > 0, got "
+                             f"{prediction_filter_hz!r}")
+        self.composite_time = float(composite_time)
+        self.prediction_filter_hz = float(prediction_filter_hz)
+        self.leakage = float(leakage)
+        self.composite_grams = float(composite_grams)
+        self.torque_limit = float(torque_limit)
         self.rest_speed = float(rest_speed)
         self.resolve_time = float(resolve_time)
         self.noise_monitor = bool(noise_monitor)
@@ -318,6 +338,13 @@ class TrackingController(_Measured):
             raise InputError(f"friction_correction_eps must be positive, got {friction_correction_eps!r}")
         self.friction_correction_eps = fce
         self.gamma_hat = self.gamma0
+        self._k0 = self.k
+        self._F = np.zeros((6, 3))
+        self._z = np.zeros(3)
+        self._y = np.zeros(3)
+        self._w = np.zeros(3)
+        self._tau_prev = np.zeros(3)
+        self._pred_primed = False
         self._e = np.empty(3)
         self._s = np.empty(3)
         self._tau = np.empty(3)
@@ -348,6 +375,7 @@ class TrackingController(_Measured):
         super().reset(reading)
         self.gamma_hat = self.gamma0
         self._filter_primed = False
+        self._pred_primed = False
         self._ed_f[:] = 0.0
         self._n_ticks = 0
         self._flicker = _FLICKER_START if self.noise_monitor else 0.0
@@ -406,6 +434,31 @@ class TrackingController(_Measured):
         t1[0], t1[1], t1[2] = t[0], t[1], t[2]
         self._set_band()
 
+    def _composite(self, h: float, xd_d, k_eff: float, holding: bool) -> None:
+        """The prediction-error term of the composite update (docs/control.md, "Noise"):
+        ``gamma_hat_dot += -(k0 / k) / T_c * sum_i w_i z_i (m_hat z_i - y_i) / (m_bar |z|^2)``,
+        with the filtered regressor z and measured force y of :func:`laws.prediction_step`."""
+        np.clip(self.state.tau, -self.torque_limit, self.torque_limit, out=self._tau_prev)
+        a = 1.0 - math.exp(-2.0 * math.pi * self.prediction_filter_hz * h)
+        ok = laws.prediction_step(self._q, self.estimator.qd, self._v, self._J, self._Jd, xd_d, self._P,
+                                  self._tau_prev, a, h if self._pred_primed else -1.0, self.friction_eps,
+                                  self._F, self._z, self._y, self._w)
+        if not ok:
+            raise ControllerError(f"singular Jacobian at t = {self.state.t:.3f} s, x = {self._x}")
+        self._pred_primed = bool(np.any(self._tau_prev))  # primed once a torque has acted
+        if not self.adapt or holding or not self._pred_primed:
+            return
+        z, y, w, c = self._z, self._y, self._w, self._F[3]
+        m_hat = self.m_hat
+        num = w[0] * c[0] * (m_hat * z[0] - y[0]) + w[1] * c[1] * (m_hat * z[1] - y[1]) \
+            + w[2] * c[2] * (m_hat * z[2] - y[2])
+        den = self.m_bar * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+        if den > 0:
+            err = num / den  # the prediction's gamma error, least-squares over the weighted joints
+            big = abs(err) * self.m_bar * GRAMS_PER_MASS_UNIT / self.composite_grams if self.composite_grams > 0 else 0.0
+            rate = -(self._k0 / k_eff) * err * (1.0 + big) / self.composite_time
+            self.gamma_hat = min(max(self.gamma_hat + h * rate, self.gamma_lo), 1.0)
+
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
         if self.noise_monitor:
             self._watch_noise(reading, self.dt if math.isnan(self._t_prev) else
@@ -426,6 +479,12 @@ class TrackingController(_Measured):
         # resolving an uncertain estimate: the error gathered at rest arrives all at once, so
         # the adaptation runs at RESOLVE_GAIN of its gain until the flag clears
         k_eff = self.k / RESOLVE_GAIN if (self._pushed and not holding) else self.k
+        if self.composite_time > 0:
+            self._composite(h, xd_d, k_eff, holding)
+        if self.leakage > 0 and self.adapt and not holding:
+            # sigma-modification towards the unloaded estimate gamma0 (measured, not the default)
+            self.gamma_hat = min(max(self.gamma_hat - h * (self._k0 / k_eff) * self.leakage
+                                     * (self.gamma_hat - self.gamma0), self.gamma_lo), 1.0)
         ok, self.gamma_hat = laws.tracking_step(
             self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P, self.Lambda, self.K_d,
             self.gamma_hat, self.m_bar, k_eff, self._law, self.adapt, h, self.dead_zone, self._fmode,
@@ -458,9 +517,14 @@ class TrackingController(_Measured):
 
 
 class AdaptiveController(TrackingController):
-    """The paper's Lyapunov-based adaptive tracking controller (consistent form)."""
+    """The paper's Lyapunov-based adaptive tracking controller (consistent form), with the
+    composite update on by default (``composite_time``, docs/control.md "Noise")."""
 
     name = "adaptive"
+
+    def __init__(self, params: DynamicParameters = PAPER_PARAMETERS, *,
+                 composite_time: float = DEFAULT_COMPOSITE_TIME, **options) -> None:
+        super().__init__(params, composite_time=composite_time, **options)
 
 
 class ComputedTorqueController(TrackingController):

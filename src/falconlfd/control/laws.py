@@ -52,7 +52,7 @@ import numpy as np
 
 from .. import _kernels as K
 
-__all__ = ["tracking_step", "pd_step", "gravity_step", "rates"]
+__all__ = ["tracking_step", "prediction_step", "pd_step", "gravity_step", "rates"]
 
 
 @K.jit
@@ -144,6 +144,64 @@ def tracking_step(q, x, v, J, Jd, x_d, xd_d, xdd_d, P, Lam, Kd, gamma_hat, m_bar
             sd = math.tanh(w / eps)
             tau[i] += c_s * (sd + (1.0 - abs(sd)) * math.tanh((jxd - w) / eps_c))
     return True, gamma_hat
+
+
+@K.jit
+def prediction_step(q, qd, v, J, Jd, xd_d, P, tau_prev, a, h, eps, F, z, y, w):
+    r"""The filtered torque prediction of the composite update (docs/control.md, "Noise").
+
+    In joint form the model is :math:`\tau = c_I \ddot q + c_d \dot q + c_m b(q) + c_s\,\mathrm{sgn}\,\dot q
+    + J^{-T} m (\ddot x + g)`: only the mass term is unknown. Both sides go through the same
+    first-order low-pass :math:`H = \omega_c / (p + \omega_c)` (discrete coefficient ``a``
+    over the step ``h``), which needs no acceleration: :math:`H[\ddot q] = \frac{d}{dt} H[\dot q]`
+    and, with :math:`p = J^{-T}\dot x`, :math:`J^{-T}\ddot x = \dot p + J^{-T}\dot J^T p`. The
+    friction sign is the desired joint rate's, :math:`\tanh(w_i/\varepsilon)`, and its square
+    (low-passed) weighs each joint: near a reversal the drive's friction is unknown.
+
+    ``F`` (6, 3) is the filters' state, rows: [tau - c_m b - c_d qd - c_s sigma, qd, p, J^-T Jd^T p + J^-T g,
+    weight, unused]. Writes ``z`` (the mass regressor per joint, per unit of mass), ``y`` (the
+    measured force left for the mass) and ``w`` (the joint weights), so that the prediction
+    error is ``m_hat z - y``. ``tau_prev`` is the torque that acted over the last step; a
+    negative ``h`` primes the filters at this sample. False if the pose is singular.
+    """
+    c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
+    p = np.empty(3)
+    c = np.empty(3)
+    gq = np.empty(3)
+    if not K.solve3T(J, v[0], v[1], v[2], p):
+        return False
+    jp0 = Jd[0, 0] * p[0] + Jd[1, 0] * p[1] + Jd[2, 0] * p[2]
+    jp1 = Jd[0, 1] * p[0] + Jd[1, 1] * p[1] + Jd[2, 1] * p[2]
+    jp2 = Jd[0, 2] * p[0] + Jd[1, 2] * p[1] + Jd[2, 2] * p[2]
+    if not K.solve3T(J, jp0, jp1 + g, jp2, c):
+        return False
+    for i in range(3):
+        wd = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
+        sd = math.tanh(wd / eps)
+        r = tau_prev[i] - c_m * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI]) - c_d * qd[i] - c_s * sd
+        gq[i] = sd * sd
+        if h < 0.0:
+            F[0, i] = r
+            F[1, i] = qd[i]
+            F[2, i] = p[i]
+            F[3, i] = c[i]
+            F[4, i] = gq[i]
+            z[i] = c[i]
+            y[i] = r
+            w[i] = 0.0
+            continue
+        qd_f0 = F[1, i]
+        p_f0 = F[2, i]
+        F[0, i] += a * (r - F[0, i])
+        F[1, i] += a * (qd[i] - F[1, i])
+        F[2, i] += a * (p[i] - F[2, i])
+        F[3, i] += a * (c[i] - F[3, i])
+        F[4, i] += a * (gq[i] - F[4, i])
+        z[i] = (F[2, i] - p_f0) / h + F[3, i]
+        y[i] = F[0, i] - c_I * (F[1, i] - qd_f0) / h
+        wf = F[4, i]
+        w[i] = wf * wf * wf * wf
+    return True
 
 
 @K.jit
