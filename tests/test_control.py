@@ -103,9 +103,10 @@ def _replay(name, cfg, payload, T=2.0, duration=2.5, **opts):
 def test_lyapunov_function_never_increases_in_the_ideal_plant(dt, tol):
     # exact measurements, no friction, the 40 g toy on from the start (gamma_tilde(0) != 0)
     cfg = SimConfig.ideal(dt=dt, substeps=1)
-    # the form of the stability proof: no dead zone, no rate filter, no hold at rest
+    # the form of the stability proof: no dead zone, no rate filter, no hold at rest, the
+    # tracking-error update alone (the composite term has its own argument, next test)
     out = _replay("adaptive", cfg, PayloadSchedule(initial=400.0), estimator="exact", friction="none",
-                  dead_zone=0.0, rate_filter_hz=0.0, rest_speed=0.0)
+                  dead_zone=0.0, rate_filter_hz=0.0, rest_speed=0.0, composite_time=0.0)
     V = out["V"]
     assert V[0] > 10.0 and V[-1] < 1e-2 * V[0]
     # V_dot = -s^T (K_d + c_d J^T J) s <= 0; at 1 kHz the zero-order hold adds O(dt^2) terms
@@ -201,6 +202,10 @@ def test_errors():
         make_controller("adaptive", friction="magic")
     with pytest.raises(InputError, match="adaptation constant k must be positive"):
         make_controller("adaptive", k=0.0)
+    with pytest.raises(InputError, match="composite_time must be a non-negative number"):
+        make_controller("adaptive", composite_time=-1.0)
+    with pytest.raises(InputError, match="composite update needs prediction_filter_hz > 0"):
+        make_controller("adaptive", prediction_filter_hz=0.0)
     c = make_controller("adaptive")
     with pytest.raises(ControllerError, match="cannot locate the grip"):
         c.reset(Reading(t=0.0, ticks=(40000, 40000, 40000)))
@@ -273,3 +278,49 @@ def test_noise_monitor_stays_out_of_the_way_without_noise():
     for _ in range(1500):
         r = sim.step(c.step(r, *reach(r.t, 2.5)))
     assert c.noise_ticks_estimate < 0.05 and c.estimator.band == band0
+
+
+def test_torque_prediction_reads_the_true_mass_in_the_ideal_plant():
+    # the composite update's filtered prediction (laws.prediction_step): with exact rates and the
+    # plant's own model, the mass that explains the filtered torque is the true one
+    from falconlfd.control.laws import prediction_step
+
+    cfg = SimConfig.ideal()
+    sim = FalconSimulator(cfg, payload=PayloadSchedule(initial=300.0))
+    c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none", composite_time=0.0)
+    r = sim.reset(P0)
+    c.reset(r)
+    F, z, y, w = np.zeros((6, 3)), np.empty(3), np.empty(3), np.empty(3)
+    P, a, h = dyn.params_vector(cfg.params), 1.0 - np.exp(-2 * np.pi * 10.0 * cfg.dt), cfg.dt
+    implied = []
+    for i in range(2000):
+        x_d, xd_d, xdd_d = reach(r.t, 2.0)
+        tau_prev = c.state.tau.copy()
+        tau = c.step(r, x_d, xd_d, xdd_d)
+        assert prediction_step(c._q, c.estimator.qd, c._v, c._J, c._Jd, xd_d, P, tau_prev, a,
+                               h if i > 1 else -1.0, 0.05, F, z, y, w)
+        if 0.5 < r.t < 1.5:
+            implied.append((F[3] @ y) / (F[3] @ z))
+        r = sim.step(tau)
+    m_true = cfg.params.m + 300.0
+    assert np.max(np.abs(np.array(implied) / m_true - 1.0)) < 0.01
+
+
+def test_composite_update_learns_a_toy_faster_than_the_tracking_error_alone():
+    # 40 g added at 0.5 s of a 2.5 s reach: the time after which the estimate stays within
+    # 4 g (10 %); measured 0.25 s with the composite term, 1.86 s with the tracking error alone
+    def settle(**opts):
+        sim = FalconSimulator(SimConfig(), payload=PayloadSchedule.toy(40, 0.5, None), seed=0)
+        c = make_controller("adaptive", **opts)
+        r = sim.reset(P0)
+        c.reset(r)
+        t, g = [], []
+        for _ in range(2500):
+            r = sim.step(c.step(r, *reach(r.t, 2.5)))
+            t.append(r.t)
+            g.append(c.state.payload_g)
+        t, g = np.array(t), np.array(g)
+        bad = (t > 0.5) & (np.abs(g - 40.0) > 4.0)
+        return t[bad].max() - 0.5 if bad.any() else 0.0
+
+    assert settle() < 0.6 < settle(composite_time=0.0)

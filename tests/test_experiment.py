@@ -66,9 +66,9 @@ def test_paper_replay_does_not_shake():
     # torque) on seed 0, against 6.2 and 4.7 before. Virtual time: deterministic.
     r = run_experiment(Scenario(seed=0, controllers=("adaptive", "computed_torque")), None, figures=False)
     a, ct = r.runs["adaptive"].metrics, r.runs["computed_torque"].metrics
-    assert a["rms_velocity_error_m_s"] < 8e-3  # measured 6.3 mm/s
+    assert a["rms_velocity_error_m_s"] < 8e-3  # measured 6.25 mm/s
     assert ct["rms_velocity_error_m_s"] < 6e-3  # measured 4.7 mm/s
-    assert a["rms_position_error_m"] < 0.3e-3 and a["max_position_error_m"] < 2e-3  # 0.12, 0.60 mm
+    assert a["rms_position_error_m"] < 0.3e-3 and a["max_position_error_m"] < 2e-3  # 0.16, 0.67 mm
     assert a["rms_torque_step_counts"] < 20.0  # measured 10; a shaking torque is larger
 
 

@@ -27,8 +27,11 @@ def test_free_of_contact_it_is_the_adaptive_law(reach):
     logs = []
     for name in ("same gain", "impedance", "plain"):
         ts = TimeScale()
+        # "same gain": the impedance mode's free law, the tracking-error update alone (the
+        # composite term reads a push as mass; docs/control.md) at its rate
         ctl = ImpedanceController.for_task(reach, time_scale=ts) if name == "impedance" \
-            else make_controller("adaptive", **({"mass_gain_factor": 3.0} if name == "same gain" else {}))
+            else make_controller("adaptive", **({"mass_gain_factor": 3.0, "composite_time": 0.0}
+                                                if name == "same gain" else {}))
         sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 0.5, 1.5), start=reach.start)
         logs.append((ctl, run_replay(sim, ctl, reach, settle=0.2, time_scale=ts)))
     (_, same), (imp, log), (_, plain) = logs

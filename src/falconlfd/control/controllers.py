@@ -15,9 +15,13 @@ Gains and their justification (docs/control.md has the full argument):
   ``m_bar = m + max toy``; the estimate starts at no toy. ``k`` is scaled with ``m_bar``
   so that the mass adapts :data:`MASS_GAIN_FACTOR` times as fast as with the paper's
   ``k = 500`` at ``m_bar = 2 m = 972`` (``m_bar^2 / k`` is the mass's adaptation gain).
-* Noise and rest (docs/control.md): the error rate that drives the feedforward's
-  ``-Lambda e_dot`` and the adaptation is low-passed (:data:`DEFAULT_RATE_FILTER_HZ`); the
-  adaptation holds while the reference rests and flags the estimate uncertain when the
+* Noise and rest (docs/control.md): the error rate that drives the tracking-error update
+  is low-passed (:data:`DEFAULT_RATE_FILTER_HZ`; the torque uses the raw one); the
+  adaptive controller's update is composite: the tracking-error term at the paper's rate
+  plus a term driven by the prediction error of the low-passed torque
+  (:func:`~falconlfd.control.laws.prediction_step`), whose gain grows with the error, so a
+  toy change is learned in a fraction of a second while noise moves the estimate little;
+  the adaptation holds while the reference rests and flags the estimate uncertain when the
   grip is pushed off it meanwhile, until the grip has moved again for a while.
 * ``Lambda``: the bandwidth of the sliding variable. Larger Lambda means smaller position
   error for the same s, but multiplies position quantisation (0.04 mm a tick) into s and
@@ -83,8 +87,8 @@ _FLICKER_NOISE = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5])
 #: The monitor starts at the share of 1 tick RMS: noisy until the encoders show otherwise
 #: (a wide band while the grip starts off costs nothing; a narrow one on noise chatters).
 _FLICKER_START = 0.556
-#: Time constant (s) of the composite update's prediction-error term (0: the tracking-error
-#: update alone); docs/control.md, "Noise".
+#: Time constant (s) of the composite update's prediction-error term at small errors (0: the
+#: tracking-error update alone); docs/control.md, "Noise".
 DEFAULT_COMPOSITE_TIME = 0.2
 #: Prediction error (grams of toy) at which the composite term runs twice as fast: its gain
 #: grows with the error (1 + |error| / this), fast after a toy change, slow on noise.
@@ -103,9 +107,10 @@ SETTLE_TIME = 0.3
 PUSHED_OFF = 2.0e-4
 #: The mass's adaptation gain m_bar^2 / k of the paper's k = 500 at m_bar = 2 x 486.
 PAPER_MASS_GAIN = 972.0 ** 2 / 500.0
-#: The default mass adaptation gain is this many times the paper's: at the paper's rate a
-#: 150 g toy left 0.86 mm RMS and 3.7 mm max on the paper's experiment; 4 times as fast,
-#: 0.37 mm and 2.1 mm, with the 40 g toy 0.13 mm RMS (docs/control.md).
+#: The tracking-error update's mass adaptation gain, in multiples of the paper's. Without the
+#: composite term, 4 (faster) was needed for the 80-150 g toys; with it the paper's rate is
+#: kept: the tracking-error term is the one that carries the velocity noise into the estimate
+#: (with it at 2-4 x, the 40 g toy's estimate wandered out of 10 % for 2-3.5 s at 0.5 tick; docs/control.md).
 MASS_GAIN_FACTOR = 1.0
 #: Bits of ControllerState.payload_flags (and the run log's payload_flags column).
 FLAG_HOLDING, FLAG_UNCERTAIN, FLAG_AT_LOWER, FLAG_AT_UPPER = 1, 2, 4, 8
@@ -205,7 +210,7 @@ class TrackingController(_Measured):
         Diagonal of K_d: Cartesian force per unit of s (count s/m^2 in the model's units).
     k : float, optional
         Adaptation constant of the Lyapunov function (larger is slower); default
-        ``m_bar**2 / (mass_gain_factor * PAPER_MASS_GAIN)`` (by default 4 times the mass
+        ``m_bar**2 / (mass_gain_factor * PAPER_MASS_GAIN)`` (by default the mass
         adaptation gain of the paper's k = 500 at m_bar = 972).
     mass_gain_factor : float
         The default k's mass adaptation gain relative to the paper's (ignored when k is given).
@@ -226,8 +231,20 @@ class TrackingController(_Measured):
     points : array-like, shape (N, 3), optional
         Where the grip will go (a trajectory's positions), for the default range.
     rate_filter_hz : float
-        Cutoff of the low-pass on the error rate of the feedforward and the adaptation
+        Cutoff of the low-pass on the error rate that drives the tracking-error update
         (0: off). See :data:`DEFAULT_RATE_FILTER_HZ`.
+    composite_time : float
+        Time constant (s) of the composite update's prediction-error term at small errors
+        (0: the tracking-error update alone, the default here and in the impedance mode;
+        :class:`AdaptiveController` defaults to :data:`DEFAULT_COMPOSITE_TIME`).
+    prediction_filter_hz : float
+        Cutoff of the low-pass both sides of the torque prediction go through.
+    composite_grams : float
+        The prediction-error term's gain is ``1 + |error| / composite_grams`` times its
+        small-error gain (error in grams of toy; 0: a constant gain).
+    leakage : float
+        Sigma-modification (1/s) of the estimate towards ``gamma0`` (0: none, the default;
+        measured and not chosen, docs/control.md).
     rest_speed : float
         Reference speed (m/s) under which the adaptation holds (0: never holds).
     resolve_time : float
@@ -300,7 +317,8 @@ class TrackingController(_Measured):
         self.gamma_lo = min(self.gamma_lo, float(gamma0))
         for name, v in (("rate_filter_hz", rate_filter_hz), ("rest_speed", rest_speed),
                         ("resolve_time", resolve_time), ("composite_time", composite_time),
-                        ("prediction_filter_hz", prediction_filter_hz), ("leakage", leakage)):
+                        ("prediction_filter_hz", prediction_filter_hz), ("leakage", leakage),
+                        ("composite_grams", composite_grams)):
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"{name} must be a non-negative number, got {v!r}")
         self.rate_filter_hz = float(rate_filter_hz)
@@ -455,7 +473,8 @@ class TrackingController(_Measured):
         den = self.m_bar * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
         if den > 0:
             err = num / den  # the prediction's gamma error, least-squares over the weighted joints
-            big = abs(err) * self.m_bar * GRAMS_PER_MASS_UNIT / self.composite_grams if self.composite_grams > 0 else 0.0
+            big = (abs(err) * self.m_bar * GRAMS_PER_MASS_UNIT / self.composite_grams
+                   if self.composite_grams > 0 else 0.0)
             rate = -(self._k0 / k_eff) * err * (1.0 + big) / self.composite_time
             self.gamma_hat = min(max(self.gamma_hat + h * rate, self.gamma_lo), 1.0)
 
