@@ -241,7 +241,7 @@ def test_toy_added_at_rest_holds_says_uncertain_and_resolves_once_moving():
     assert not np.any(f[(t > 1.5) & (t < 3.0)] & 12)  # never at a bound
     moving = (t > 2.1) & (t < 3.3)
     assert not np.any(f[moving] & UNC)  # resolved once the grip had moved for resolve_time
-    # and the toy is known: measured 62.9 g
+    # and the toy is known: measured 65.2 g
     assert abs(g[-1] - 60.0) < 6.0
     assert f[-1] & UNC  # resting again at the end: flagged, since a toy could change unseen
 

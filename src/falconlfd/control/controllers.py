@@ -100,7 +100,7 @@ DEFAULT_REST_SPEED = 0.002
 #: Seconds of motion after which an estimate flagged uncertain at rest is trusted again.
 DEFAULT_RESOLVE_TIME = 0.5
 #: Share of the adaptation gain while an estimate flagged uncertain at rest is resolved.
-RESOLVE_GAIN = 0.1  # of the default gain: 0.4 of the paper's, as before the gain was raised
+RESOLVE_GAIN = 0.1  # of the default gain (docs/control.md, "Rest")
 #: Seconds of rest after which the estimate is flagged uncertain (a toy may change unseen).
 SETTLE_TIME = 0.3
 #: Position error (m) at rest that means the grip was pushed off: a payload change for sure.
