@@ -1,6 +1,8 @@
-"""Shared fixtures: seeded random reachable points."""
+"""Shared fixtures: seeded random reachable points; the worker count of ``-n auto``."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -31,3 +33,14 @@ def _no_installed_profiles(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("FALCONLFD_PROFILE_DIR", str(tmp_path_factory.getbasetemp() / "profiles"))
         yield
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (``make test``): one pytest-xdist worker per core this process may run on,
+    i.e. its CPU affinity (``taskset``), where xdist itself counts psutil's physical cores of
+    the machine; on a single core none, the suite running in-process as without xdist (a
+    worker would only add its start-up). ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides when set."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    n = len(os.sched_getaffinity(0))
+    return n if n > 1 else 0

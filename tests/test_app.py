@@ -29,6 +29,10 @@ from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration
 from falconlfd.errors import InputError
 from falconlfd.loop import RunLog
 
+# `make test` (pytest-xdist, --dist loadgroup) runs the whole module in one worker:
+# one station and one server for the module, used in turn
+pytestmark = pytest.mark.xdist_group("app")
+
 REACH = ((0.005, -0.03, 0.11), (0.0, 0.03, 0.13))
 
 

@@ -30,6 +30,10 @@ if not pathlib.Path(CHROMIUM).exists():  # .ci/run and the Makefile install it; 
 from falconlfd.app import DeviceOptions, Station  # noqa: E402
 from falconlfd.app._serve import AppServer  # noqa: E402
 
+# `make test` (pytest-xdist, --dist loadgroup) runs the whole module in one worker:
+# one server and one chromium for the module
+pytestmark = pytest.mark.xdist_group("browser")
+
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
         "--disable-sync", "--no-first-run", "--disable-dev-shm-usage"]
 REACH = ((0.005, -0.03, 0.11), (0.0, 0.03, 0.13))

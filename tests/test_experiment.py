@@ -11,6 +11,10 @@ from falconlfd.cli import main
 from falconlfd.errors import InputError
 from falconlfd.experiment import Scenario, run_experiment, settle_time
 
+# `make test` (pytest-xdist, --dist loadgroup) runs the whole module in one worker:
+# the paper's experiment runs once for the module
+pytestmark = pytest.mark.xdist_group("experiment")
+
 
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):

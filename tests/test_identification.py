@@ -30,6 +30,10 @@ from falconlfd.profile import (
 )
 from falconlfd.sim import FalconSimulator, SimConfig
 
+# `make test` (pytest-xdist, --dist loadgroup) runs the whole module in one worker:
+# the mismatched plant is identified once for the module
+pytestmark = pytest.mark.xdist_group("identification")
+
 
 @pytest.fixture(scope="module")
 def mismatched():
