@@ -453,30 +453,16 @@ class TrackingController(_Measured):
         self._set_band()
 
     def _composite(self, h: float, xd_d, k_eff: float, holding: bool) -> None:
-        """The prediction-error term of the composite update (docs/control.md, "Noise"):
-        ``gamma_hat_dot += -(k0 / k) / T_c * sum_i w_i z_i (m_hat z_i - y_i) / (m_bar |z|^2)``,
-        with the filtered regressor z and measured force y of :func:`laws.prediction_step`."""
-        np.clip(self.state.tau, -self.torque_limit, self.torque_limit, out=self._tau_prev)
-        a = 1.0 - math.exp(-2.0 * math.pi * self.prediction_filter_hz * h)
-        ok = laws.prediction_step(self._q, self.estimator.qd, self._v, self._J, self._Jd, xd_d, self._P,
-                                  self._tau_prev, a, h if self._pred_primed else -1.0, self.friction_eps,
-                                  self._F, self._z, self._y, self._w)
+        """The prediction-error term of the composite update (:func:`laws.composite_step`,
+        docs/control.md "Noise"), slowed like the tracking term (``k0 / k``)."""
+        ok, self._pred_primed, self.gamma_hat = laws.composite_step(
+            self._q, self.estimator.qd, self._v, self._J, self._Jd, xd_d, self._P, self.state.tau,
+            self.torque_limit, self.prediction_filter_hz, h, self._pred_primed, self.friction_eps, self._F,
+            self._z, self._y, self._w, self._tau_prev, self.gamma_hat, self.m_bar, self._k0 / k_eff,
+            self.composite_time, self.composite_grams, GRAMS_PER_MASS_UNIT, self.gamma_lo,
+            self.adapt and not holding)
         if not ok:
             raise ControllerError(f"singular Jacobian at t = {self.state.t:.3f} s, x = {self._x}")
-        self._pred_primed = bool(np.any(self._tau_prev))  # primed once a torque has acted
-        if not self.adapt or holding or not self._pred_primed:
-            return
-        z, y, w, c = self._z, self._y, self._w, self._F[3]
-        m_hat = self.m_hat
-        num = w[0] * c[0] * (m_hat * z[0] - y[0]) + w[1] * c[1] * (m_hat * z[1] - y[1]) \
-            + w[2] * c[2] * (m_hat * z[2] - y[2])
-        den = self.m_bar * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
-        if den > 0:
-            err = num / den  # the prediction's gamma error, least-squares over the weighted joints
-            big = (abs(err) * self.m_bar * GRAMS_PER_MASS_UNIT / self.composite_grams
-                   if self.composite_grams > 0 else 0.0)
-            rate = -(self._k0 / k_eff) * err * (1.0 + big) / self.composite_time
-            self.gamma_hat = min(max(self.gamma_hat + h * rate, self.gamma_lo), 1.0)
 
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
         if self.noise_monitor:

@@ -52,7 +52,7 @@ import numpy as np
 
 from .. import _kernels as K
 
-__all__ = ["tracking_step", "prediction_step", "pd_step", "gravity_step", "rates"]
+__all__ = ["tracking_step", "prediction_step", "composite_step", "pd_step", "gravity_step", "rates"]
 
 
 @K.jit
@@ -202,6 +202,46 @@ def prediction_step(q, qd, v, J, Jd, xd_d, P, tau_prev, a, h, eps, F, z, y, w):
         wf = F[4, i]
         w[i] = wf * wf * wf * wf
     return True
+
+
+@K.jit
+def composite_step(q, qd, v, J, Jd, xd_d, P, tau, tau_lim, f_hz, h, primed, eps, F, z, y, w, tp, gamma_hat,
+                   m_bar, gain_ratio, T_c, knee_g, g_per_unit, gamma_lo, active):
+    r"""The composite update's prediction-error term, one step (docs/control.md, "Noise").
+
+    ``tau`` is the torque commanded last step, clipped at ``tau_lim`` into ``tp`` (the torque
+    that acted); :func:`prediction_step` then updates the filters ``F`` (cutoff ``f_hz``) and
+    writes ``z``, ``y``, ``w``; ``primed`` says whether they hold a real torque already. When
+    ``active`` (adapting, not holding) the estimate moves by
+
+    .. math::
+        \dot{\hat\gamma} = -\frac{g_r}{T_c}\,\epsilon_\gamma (1 + |\epsilon_\gamma| \bar m\,0.1 / g_k),
+        \quad \epsilon_\gamma = \frac{\sum_i w_i c_i (\hat m z_i - y_i)}{\bar m \sum_i c_i^2},
+
+    with the instrument :math:`c` = ``F[3]`` (the gravity part of z, free of the rate noise),
+    ``gain_ratio`` :math:`g_r` (k0 / k: slowed like the tracking term), ``knee_g`` :math:`g_k`
+    in grams (0: a constant gain), ``g_per_unit`` the grams of a mass unit, projected onto
+    ``[gamma_lo, 1]``. Returns ``(ok, primed_now, gamma_hat_new)``; ok False if the pose is
+    singular.
+    """
+    for i in range(3):
+        tp[i] = min(max(tau[i], -tau_lim), tau_lim)
+    a = 1.0 - math.exp(-2.0 * math.pi * f_hz * h)
+    if not prediction_step(q, qd, v, J, Jd, xd_d, P, tp, a, h if primed else -1.0, eps, F, z, y, w):
+        return False, primed, gamma_hat
+    primed_now = tp[0] != 0.0 or tp[1] != 0.0 or tp[2] != 0.0
+    if not active or not primed_now:
+        return True, primed_now, gamma_hat
+    m_hat = gamma_hat * m_bar
+    num = w[0] * F[3, 0] * (m_hat * z[0] - y[0]) + w[1] * F[3, 1] * (m_hat * z[1] - y[1]) \
+        + w[2] * F[3, 2] * (m_hat * z[2] - y[2])
+    den = m_bar * (F[3, 0] * F[3, 0] + F[3, 1] * F[3, 1] + F[3, 2] * F[3, 2])
+    if den > 0:
+        err = num / den
+        big = abs(err) * m_bar * g_per_unit / knee_g if knee_g > 0 else 0.0
+        rate = -gain_ratio * err * (1.0 + big) / T_c
+        gamma_hat = min(max(gamma_hat + h * rate, gamma_lo), 1.0)
+    return True, primed_now, gamma_hat
 
 
 @K.jit
