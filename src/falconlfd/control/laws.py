@@ -20,6 +20,11 @@ computed in joint form with a single 3x3 solve:
     \tau = c_I (J \ddot x_r + \dot J \dot x_r) + c_d J \dot x_r + c_m b(q) + c_s \sigma
            + J^{-T} (\hat m (\ddot x_r + g) - K_d s).
 
+The adaptive controller adds a composite term to this update (Slotine and Li's composite
+adaptation), driven by the prediction error of the low-passed torque:
+:func:`prediction_step` and :func:`composite_step`; docs/control.md has the law, its
+measurements and its Lyapunov argument.
+
 The paper prints :math:`\tau = J^T[\dots]` (eq. 9), which contradicts its eq. (1) and (4),
 and the update law as :math:`-(1/k) s^T (\bar m \ddot x_d + g)` (eq. 15), which drops
 :math:`\bar m` on g and the :math:`-\Lambda\dot e` term; the latter is available as
