@@ -23,6 +23,7 @@ run is a diagnosis, not the figure the bench reports as its timing.
 
 from __future__ import annotations
 
+import os
 import resource
 import time
 
@@ -52,6 +53,18 @@ class PhaseTrace:
         #: in its work (columns 0, 1) and in the wait before it (columns 2, 3)
         self.faults = np.zeros((cycles, 4), dtype=np.int64)
         self._ru = (0, 0)
+        #: per cycle: time (ns) the loop's thread waited in the guest's run queue (runnable,
+        #: another task on its CPU) in its work (column 0) and in the wait before it (1)
+        self.runq = np.zeros((cycles, 2), dtype=np.int64)
+        self._rq = 0
+        try:
+            self._schedstat = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            self._schedstat = None
+
+    def _run_delay(self) -> int:
+        fd = self._schedstat
+        return int(os.pread(fd, 64, 0).split()[1]) if fd is not None else 0
 
     def wrap(self, f, column: int):
         wall, cpu = self.wall, self.cpu
@@ -79,11 +92,13 @@ class PhaseTrace:
             ru = resource.getrusage(_THREAD)
             f0, s0 = self._ru
             self._ru = ru.ru_minflt, ru.ru_nivcsw
+            rq0, self._rq = self._rq, self._run_delay()
             if t0:  # the wait before this cycle: the pacer's sleep, then its spin
                 self.wall[self.k, _WAIT] = t - t0
                 self.cpu[self.k, _WAIT] = c - c0
                 self.faults[self.k, 2] = ru.ru_minflt - f0
                 self.faults[self.k, 3] = ru.ru_nivcsw - s0
+                self.runq[self.k, 1] = self._rq - rq0
             return inner(*args, **kw)
         return step
 
@@ -94,11 +109,18 @@ class PhaseTrace:
         ru = resource.getrusage(_THREAD)
         f0, s0 = self._ru
         self._ru = ru.ru_minflt, ru.ru_nivcsw
+        rq0, self._rq = self._rq, self._run_delay()
         if k == self.k and k:
             self.wall[k, _CYCLE] = t1 - t
             self.cpu[k, _CYCLE] = c1 - c
             self.faults[k, 0] = ru.ru_minflt - f0
             self.faults[k, 1] = ru.ru_nivcsw - s0
+            self.runq[k, 0] = self._rq - rq0
+
+    def close(self) -> None:
+        if self._schedstat is not None:
+            os.close(self._schedstat)
+            self._schedstat = None
 
     def exclusive(self, which: np.ndarray) -> np.ndarray:
         """``(cycles, len(PHASES))`` times of each phase alone (nested phases subtracted)."""
@@ -135,6 +157,7 @@ def trace_replay(make_plant, controller, trajectory, **options):
         log = run_replay(safe, controller, trajectory, on_cycle=tr.end_cycle, **options)
     finally:
         object.__setattr__(trajectory, "reference", ref)
+        tr.close()
     ru1, st1 = resource.getrusage(resource.RUSAGE_SELF), steal_seconds()
     faults = {"minflt": ru1.ru_minflt - ru0.ru_minflt, "majflt": ru1.ru_majflt - ru0.ru_majflt,
               "nvcsw": ru1.ru_nvcsw - ru0.ru_nvcsw, "nivcsw": ru1.ru_nivcsw - ru0.ru_nivcsw,
@@ -151,8 +174,6 @@ def steal_seconds() -> list[float]:
         return []
     hz = 100.0
     try:
-        import os
-
         hz = float(os.sysconf("SC_CLK_TCK"))
     except (ValueError, OSError, AttributeError):
         pass
@@ -175,6 +196,21 @@ def worst_cycles(log, tr: PhaseTrace, count: int = 10) -> list[dict]:
                     "phase": PHASES[j], "phase_wall_us": float(wall[k, j] / 1e3),
                     "phase_cpu_us": float(cpu[k, j] / 1e3)})
     return out
+
+
+def late_summary(log, tr: PhaseTrace, late: float = 0.0005) -> dict:
+    """The cycles that started more than ``late`` seconds after their deadline: how many,
+    their lateness in all (s), and how much of it the thread spent runnable in the guest's
+    run queue (another task held its CPU: the guest's contention, which ``preempt=none``
+    lengthens) against the rest, when it was neither running nor queued in the guest (its
+    timer's wake-up came late or its vCPU was not running: the hypervisor)."""
+    n = min(log.n, tr.k + 1)
+    lat = np.nan_to_num(log.late[1:n], nan=0.0)
+    sel = lat > late
+    total = float(lat[sel].sum())
+    queued = float(np.minimum(tr.runq[1:n, 1][sel] * 1e-9, lat[sel]).sum())
+    return {"late_cycles": int(sel.sum()), "lateness": total, "run_queue": queued,
+            "host": total - queued, "late_max": float(lat.max()) if lat.size else 0.0}
 
 
 def summary(log, tr: PhaseTrace) -> dict:

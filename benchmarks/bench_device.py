@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 from _harness import Row, per_call, verdict
-from _phases import spin_gaps, steal_seconds, summary, trace_replay, worst_cycles
+from _phases import late_summary, spin_gaps, steal_seconds, summary, trace_replay, worst_cycles
 from falconlfd import dynamics as dyn
 from falconlfd.control import make_controller
 from falconlfd.device import emulated_falcon
@@ -250,6 +250,12 @@ def run(seconds: float = SECONDS, baseline: float = BASELINE, replays: int = REP
     rows.append(Row("device", f"traced run ({min(seconds, 20.0):.0f} s, every phase timed): cycles with "
                     "> 0.5 ms of work", ts["slow_cycles"], "", f"their time on the CPU {frac:.0%} of their "
                     f"wall time{note}"))
+    lt = late_summary(tlog, tr)
+    share = lt["run_queue"] / lt["lateness"] if lt["lateness"] else float("nan")
+    rows.append(Row("device", "  traced run: cycles that started > 0.5 ms late", lt["late_cycles"], "",
+                    f"{lt['lateness'] * 1e3:.1f} ms late in all (worst {lt['late_max'] * 1e3:.2f} ms): "
+                    f"{share:.0%} of it queued behind another task on the CPU (the guest), the rest "
+                    "neither running nor queued (a late wake-up or the vCPU not running: the host)"))
 
     # replays in a row, default safety limits
     traj = _paper_trajectory()
