@@ -77,8 +77,15 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     if np.any(np.isfinite(g)):
         fin = np.isfinite(g)
         gf = g[fin]
-        rows.append(("payload estimate", f"gamma_hat {gf[0]:.3f} -> {gf[-1]:.3f} (range {gf.min():.3f} to "
-                                         f"{gf.max():.3f}; m_hat at the end {log.m_hat[:n][fin][-1]:.0f})"))
+        grams = np.asarray(log.payload_estimate_g)[:n][fin]
+        gg = grams[np.isfinite(grams)]
+        if gg.size:  # the estimate as the helper thinks of it: grams of toy
+            text = (f"toy {gg[0]:+.1f} g -> {gg[-1]:+.1f} g (range {gg.min():+.1f} to {gg.max():+.1f} g; "
+                    f"gamma_hat {gf[0]:.3f} -> {gf[-1]:.3f}, m_hat at the end {log.m_hat[:n][fin][-1]:.0f})")
+        else:  # a log written before the grams column
+            text = (f"gamma_hat {gf[0]:.3f} -> {gf[-1]:.3f} (range {gf.min():.3f} to "
+                    f"{gf.max():.3f}; m_hat at the end {log.m_hat[:n][fin][-1]:.0f})")
+        rows.append(("payload estimate", text))
         b = payload_bounds(log)
         msg = bound_message(b) if b is not None else None
         if msg:

@@ -1,0 +1,45 @@
+"""What a new user tried on a fresh clone (the trial of 2026-12-21): each test is a defect found
+then, through the CLI (``falconlfd.cli.main(argv)`` returns the exit code)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from falconlfd.cli import main
+from falconlfd.demonstrator import MinimumJerkReach, scripted_demonstration
+from falconlfd.fitting import fit_trajectory
+from falconlfd.loop import RunLog
+from falconlfd.storage import save_demonstration, save_trajectory
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, " ".join(err.replace("│", " ").split())
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> pathlib.Path:
+    """A demonstration, its trajectory and a replay's run log with a 40 g toy (sim, virtual time)."""
+    d = tmp_path_factory.mktemp("trial")
+    reach = MinimumJerkReach((0.005, -0.03, 0.11), (0.0, 0.02, 0.13), 0.6, t_start=0.3, seed=3)
+    demo, _ = scripted_demonstration(reach, idle_before=0.3, idle_after=0.3, seed=4)
+    save_demonstration(demo, d / "demo.h5")
+    save_trajectory(fit_trajectory(demo, rest_to_rest=True), d / "traj.h5", source=demo)
+    assert main(["replay", str(d / "traj.h5"), "-o", str(d / "run.h5"), "--payload", "+40g@0.1",
+                 "--settle", "2"]) == 0
+    return d
+
+
+def test_show_of_a_run_log_gives_the_payload_estimate_in_grams(files, capsys):
+    code, out, err = run(capsys, "show", files / "run.h5")
+    assert code == 0, err
+    row = " ".join(next(ln for ln in out.splitlines() if "payload estimate" in ln).replace("│", " ").split())
+    log = RunLog.load(files / "run.h5")
+    end = log.payload_estimate_g[log.n - 1]
+    assert np.isfinite(end) and end > 20.0  # the 40 g toy was learnt
+    assert f"-> {end:+.1f} g" in row, row
