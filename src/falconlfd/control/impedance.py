@@ -58,10 +58,11 @@ it counts the readings' own times):
 experiment with a 40 g toy added and removed (0.6-0.7 mm, ``make demo``) and above that of a
 60 g toy, so a toy is not taken for an obstacle; a blocked reference moving at :math:`v`
 crosses it after :math:`e_{on}/v` (1 mm, half that, when the direction test suspects).
-The mass adapts 3 times as fast as at the paper's rate (``mass_gain_factor=3``; the plain
-law's default is 4): measured, 4 let the estimate rise up to 32-44 % before detection against
-a soft wall early in the reach, 3 up to 18-36 %, for free tracking 1.14-1.17 times the plain
-law's RMS error instead of 1.01-1.09 (docs/control.md).
+The mass adapts 3 times as fast as at the paper's rate (``mass_gain_factor=3``, the
+tracking-error update alone: the composite term stays off, ``composite_time=0``): measured, 4
+let the estimate rise up to 32-44 % before detection against a soft wall early in the reach,
+3 up to 18-36 %, for free tracking 1.14-1.17 times the RMS error of the plain law at 4 x
+(0.88-0.97 times that of the composite law on main; docs/control.md).
 
 Stiffness and damping from the task (:meth:`ImpedanceController.for_task`). Free, the
 adaptive law is stiff (its feed-forward :math:`S_x \dot x_r` with :math:`\dot x_r = \dot
