@@ -57,6 +57,11 @@ __all__ = [
 #: Version of the HDF5 schema written (and the only one read).
 SCHEMA_VERSION = 1
 _FORMAT = "falconlfd"
+#: falconlfd's other HDF5 files, by their root ``format``: what a user may give by mistake.
+_OTHER_FILES = {
+    "falconlfd.runlog": "a run log (from replay -o or record --log; `falconlfd show` and `export` read it)",
+    "falconlfd.session": "a play session's log (`falconlfd show` reads it)",
+}
 
 _DEMO_FIELDS = {  # name: (trailing shape, units, kind, columns)
     "t": ((), "s", "float", ""),
@@ -216,7 +221,11 @@ def _open(path):
 
 def _root_kind(f, path) -> str:
     a = f.attrs
-    if a.get("format") != _FORMAT:
+    fmt = a.get("format")
+    if fmt != _FORMAT:
+        other = _OTHER_FILES.get(fmt if isinstance(fmt, str) else "")
+        if other:  # a falconlfd file of another kind: say which, and what is expected here
+            raise TrajectoryFileError(path, f"is {other}, not a trajectory or demonstration")
         raise TrajectoryFileError(path, "not a falconlfd file (root attribute 'format' is not 'falconlfd')")
     version = a.get("schema_version")
     try:
