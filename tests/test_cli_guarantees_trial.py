@@ -43,3 +43,35 @@ def test_show_of_a_run_log_gives_the_payload_estimate_in_grams(files, capsys):
     end = log.payload_estimate_g[log.n - 1]
     assert np.isfinite(end) and end > 20.0  # the 40 g toy was learnt
     assert f"-> {end:+.1f} g" in row, row
+
+
+@pytest.mark.parametrize("argv", [
+    ["fit", "{run}", "-o", "{tmp}/t.h5"],
+    ["replay", "{run}", "-o", "{tmp}/r.h5"],
+    ["rescale", "{run}", "--speed", "0.5", "-o", "{tmp}/s.h5"],
+    ["tasks", "{tmp}/lib", "add", "reach", "{run}"],
+])
+def test_a_run_log_where_a_trajectory_is_expected_is_named_as_a_run_log(files, tmp_path, capsys, argv):
+    argv = [a.format(run=files / "run.h5", tmp=tmp_path) for a in argv]
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert "run.h5: is a run log" in err and "not a trajectory or demonstration" in err, err
+    assert not any(tmp_path.iterdir())  # nothing written, no library made
+
+
+@pytest.mark.parametrize("argv", [
+    ["add", "reach", "{png}"],
+    ["add", "reach", "{tmp}/no-such.h5"],
+    ["add", "reach", "{traj}", "--segment", "a:0-99"],
+    ["add", "reach", "{traj}", "--demonstration", "{png}"],
+    ["import", "{png}"],
+    ["import", "{tmp}/no-such.tasks.zip"],
+])
+def test_tasks_make_no_library_for_a_bad_file(files, tmp_path, capsys, argv):
+    (tmp_path / "pic.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    argv = [a.format(png=tmp_path / "pic.png", traj=files / "traj.h5", tmp=tmp_path) for a in argv]
+    for lib in (tmp_path / "kids" / "ana", tmp_path / "empty"):  # a new folder, and an empty one
+        (tmp_path / "empty").mkdir(exist_ok=True)
+        code, out, err = run(capsys, "tasks", lib, *argv)
+        assert code == 2 and err.startswith("error: "), err
+        assert not (tmp_path / "kids").exists() and not any((tmp_path / "empty").iterdir())

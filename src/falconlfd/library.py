@@ -73,6 +73,9 @@ __all__ = [
     "DB_NAME",
     "APP_DIRS",
     "TASKSET_FORMAT",
+    "CheckedTask",
+    "check_task",
+    "check_taskset",
 ]
 
 #: ``PRAGMA application_id`` of a falconlfd library ("FLFD").
@@ -266,6 +269,58 @@ def _copy_atomic(src: pathlib.Path, dst: pathlib.Path) -> None:
 
 
 # ------------------------------------------------------------------------------ library
+@dataclass(frozen=True)
+class CheckedTask:
+    """A task's inputs read and checked by :func:`check_task`, before any library is touched."""
+
+    name: str
+    src: pathlib.Path
+    traj: Any
+    demo_src: pathlib.Path | None
+    embedded: bool
+    toy_name: str | None
+    toy_grams: float | None
+    segments: list
+
+
+def check_task(name: str, trajectory, *, demonstration=None, toy_name: str | None = None,
+               toy_grams: float | None = None, segments=()) -> CheckedTask:
+    """Read and check what :meth:`TaskLibrary.add` takes (its name, its files, the toy, the
+    segments) without a library: ``tasks LIB add`` checks them before it creates a library,
+    so a typo makes none.
+
+    Raises
+    ------
+    LibraryError, InputError
+        As :meth:`TaskLibrary.add`.
+    """
+    from .storage import file_kind, load_demonstration, load_trajectory
+
+    name = check_name(name)
+    src = pathlib.Path(trajectory)
+    traj = load_trajectory(src)
+    demo_src = None
+    embedded = False
+    if demonstration is not None:
+        demo_src = pathlib.Path(demonstration)
+        load_demonstration(demo_src)
+    elif file_kind(src) == "trajectory":
+        with contextlib.suppress(InputError):
+            load_demonstration(src)  # embedded: the trajectory file is its own source
+            embedded = True
+    if toy_grams is not None:
+        try:
+            toy_grams = float(toy_grams)
+        except (TypeError, ValueError):
+            raise LibraryError(f"toy grams must be a number, got {toy_grams!r}") from None
+        if not (toy_grams >= 0 and toy_grams < 1e4):
+            raise LibraryError(f"toy grams must be between 0 and 10000, got {toy_grams!r}")
+    if toy_name is not None:
+        toy_name = check_name(toy_name, "toy name")
+    segs = _check_segments(segments, float(traj.t[0]), float(traj.t[-1]))
+    return CheckedTask(name, src, traj, demo_src, embedded, toy_name, toy_grams, segs)
+
+
 class TaskLibrary:
     """A task library folder (see the module docstring). A context manager.
 
@@ -477,31 +532,10 @@ class TaskLibrary:
             Name taken or invalid, grams not a non-negative number, segments outside the
             trajectory's time or overlapping-out-of-order, files not readable trajectories.
         """
-        from .storage import file_kind, load_demonstration, load_trajectory
-
-        name = check_name(name)
-        src = pathlib.Path(trajectory)
-        traj = load_trajectory(src)
-        demo_src = None
-        embedded = False
-        if demonstration is not None:
-            demo_src = pathlib.Path(demonstration)
-            load_demonstration(demo_src)
-        elif file_kind(src) == "trajectory":
-            with contextlib.suppress(InputError):
-                load_demonstration(src)  # embedded: the trajectory file is its own source
-                embedded = True
-        if toy_grams is not None:
-            try:
-                toy_grams = float(toy_grams)
-            except (TypeError, ValueError):
-                raise LibraryError(f"toy grams must be a number, got {toy_grams!r}") from None
-            if not (toy_grams >= 0 and toy_grams < 1e4):
-                raise LibraryError(f"toy grams must be between 0 and 10000, got {toy_grams!r}")
-        if toy_name is not None:
-            toy_name = check_name(toy_name, "toy name")
-        t_lo, t_hi = float(traj.t[0]), float(traj.t[-1])
-        segs = _check_segments(segments, t_lo, t_hi)
+        c = check_task(name, trajectory, demonstration=demonstration, toy_name=toy_name, toy_grams=toy_grams,
+                       segments=segments)
+        name, src, traj, demo_src, embedded = c.name, c.src, c.traj, c.demo_src, c.embedded
+        toy_name, toy_grams, segs = c.toy_name, c.toy_grams, c.segments
         if name in self:
             raise LibraryError(f"{self.path}: a task called {name!r} exists already (rename or remove it)")
         uid = uid or uuid.uuid4().hex
@@ -753,6 +787,14 @@ def parse_segment(text: str) -> Segment:
     except ValueError:
         raise LibraryError(f"segment {text!r}: expected NAME:START-END in seconds, "
                            "e.g. 'pick up:0-2.5'") from None
+
+
+def check_taskset(path: str | os.PathLike[str]) -> int:
+    """The number of tasks in a task-set file, after the checks of :meth:`TaskLibrary.import_set`
+    on its manifest (``tasks LIB import`` runs them before it creates a library)."""
+    manifest, z = _open_taskset(pathlib.Path(path))
+    z.close()
+    return len(manifest["tasks"])
 
 
 def _open_taskset(path: pathlib.Path):

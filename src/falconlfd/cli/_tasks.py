@@ -66,9 +66,12 @@ def add(ctx: typer.Context,
         author: Annotated[str | None, typer.Option(help="Who made it (default: your login).")] = None,
         ) -> None:
     """Add a task (creates the library if the folder does not exist or is empty)."""
-    from ..library import parse_segment
+    from ..library import DB_NAME, check_task, parse_segment
 
     segs = [parse_segment(s) for s in segment or []]
+    if not (ctx.obj["lib"] / DB_NAME).exists():  # a new library: no folder made for a typo or a bad file
+        check_task(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams,
+                   segments=segs)
     lib = _lib(ctx, create=True)
     t = lib.add(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams, notes=notes,
                 segments=segs, author=author)
@@ -194,5 +197,9 @@ def import_(ctx: typer.Context,
             replace: Annotated[bool, typer.Option(
                 help="Replace tasks with the same name (the old ones stay recoverable).")] = False) -> None:
     """Add the tasks of a task-set file (creates the library if needed)."""
+    from ..library import DB_NAME, check_taskset
+
+    if not (ctx.obj["lib"] / DB_NAME).exists():  # a new library: none made for a typo or a foreign file
+        check_taskset(taskset)
     added = _lib(ctx, create=True).import_set(taskset, replace=replace)
     typer.echo(f"imported {len(added)} task(s): {', '.join(t.name for t in added)}")
