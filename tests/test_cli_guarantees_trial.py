@@ -30,6 +30,7 @@ def files(tmp_path_factory) -> pathlib.Path:
     demo, _ = scripted_demonstration(reach, idle_before=0.3, idle_after=0.3, seed=4)
     save_demonstration(demo, d / "demo.h5")
     save_trajectory(fit_trajectory(demo, rest_to_rest=True), d / "traj.h5", source=demo)
+    assert main(["tasks", str(d / "lib"), "add", "reach", str(d / "traj.h5"), "--segment", "a:0-0.6"]) == 0
     assert main(["replay", str(d / "traj.h5"), "-o", str(d / "run.h5"), "--payload", "+40g@0.1",
                  "--settle", "2"]) == 0
     return d
@@ -75,3 +76,11 @@ def test_tasks_make_no_library_for_a_bad_file(files, tmp_path, capsys, argv):
         code, out, err = run(capsys, "tasks", lib, *argv)
         assert code == 2 and err.startswith("error: "), err
         assert not (tmp_path / "kids").exists() and not any((tmp_path / "empty").iterdir())
+
+
+def test_play_refuses_an_empty_script_file(files, tmp_path, capsys):
+    (tmp_path / "empty.csv").write_bytes(b"")
+    code, out, err = run(capsys, "play", files / "lib", "--device", "sim", "--input",
+                         f"script:{tmp_path / 'empty.csv'}", "--log", tmp_path / "s")
+    assert code == 2 and "empty.csv: the script file is empty" in err, err
+    assert not (tmp_path / "s").exists()

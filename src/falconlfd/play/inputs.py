@@ -196,6 +196,9 @@ class ScriptInput:
                 rows = list(csv.reader(fh))
         except (OSError, UnicodeDecodeError, csv.Error) as exc:
             raise InputError(f"{p}: cannot be read as CSV ({exc})") from None
+        if not any(c.strip() for row in rows for c in row):
+            raise InputError(f"{p}: the script file is empty; expected CSV lines time_s,switch,event "
+                             "(a header, then e.g. 0.5,1,press)")
         last = -math.inf
         for n, row in enumerate(rows, 1):
             cells = [c.strip() for c in row]
