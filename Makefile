@@ -9,10 +9,14 @@ OUT ?= out/paper
 
 .PHONY: demo test lint bench install browser screenshots clean
 
+# The install also compiles the numba kernels the loop, the controllers and the fit use into
+# numba's cache (the app's warm-up: a few runs on the simulator in virtual time), once, rather
+# than in each test worker at the same time.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,switch,primitives,test]'
+	$(PY) -c 'from falconlfd.app._devices import warm_up; warm_up()'
 	touch $(STAMP)
 
 install: $(STAMP) browser

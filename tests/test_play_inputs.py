@@ -38,8 +38,10 @@ TIMEOUT = 300.0  # a ceiling: every wait returns as soon as what it waits for is
 
 @pytest.fixture(scope="module")
 def items():
+    # a short reach (0.2 s, peak 105 mm/s): each of the 40 sessions runs in real time; what they
+    # check is the input's path to the task, which a longer motion would only make wait longer
     p0 = np.array(HOME)
-    return [Item.whole("reach", minimum_jerk_trajectory(p0, p0 + [0.01, 0.0, 0.005], 0.4, rate=1000.0))]
+    return [Item.whole("reach", minimum_jerk_trajectory(p0, p0 + [0.01, 0.0, 0.005], 0.2, rate=1000.0))]
 
 
 def record(code, value, etype=EV_KEY, t=None):
