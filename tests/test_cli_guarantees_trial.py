@@ -3,7 +3,11 @@ then, through the CLI (``falconlfd.cli.main(argv)`` returns the exit code)."""
 
 from __future__ import annotations
 
+import json
 import pathlib
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -84,3 +88,36 @@ def test_play_refuses_an_empty_script_file(files, tmp_path, capsys):
                          f"script:{tmp_path / 'empty.csv'}", "--log", tmp_path / "s")
     assert code == 2 and "empty.csv: the script file is empty" in err, err
     assert not (tmp_path / "s").exists()
+
+
+def test_a_signal_during_play_is_the_session_s_end_cause(files, tmp_path, capsys):
+    """It read 'ended by quit from closed by the helper' after Ctrl-C."""
+    (tmp_path / "ev.csv").write_text("time_s,switch,event\n0.5,1,press\n")
+    log = tmp_path / "log"
+    cli = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+    p = subprocess.Popen([sys.executable, "-c", cli, "play", str(files / "lib"), "--device", "sim",
+                          "--input", f"script:{tmp_path / 'ev.csv'}", "--mode", "timed", "--log", str(log),
+                          "--json", "--status"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    err = b""
+    while b"start reach" not in err:  # a task is moving: the session is running
+        b = p.stderr.read1(4096)
+        if not b:
+            break
+        err += b
+    p.send_signal(signal.SIGTERM)
+    out, rest = p.communicate(timeout=120)
+    assert b"start reach" in err, (err + rest).decode(errors="replace")
+    assert p.returncode == 143
+    assert "ended by SIGTERM" in out.decode(), out.decode()
+    assert json.loads((log / "summary.json").read_text())["end_cause"] == "SIGTERM"
+    code, shown, _ = run(capsys, "show", log / "session.h5")
+    assert code == 0 and "ended by SIGTERM" in shown
+
+
+def test_a_script_ending_on_the_press_that_starts_a_task_plays_that_task(files, tmp_path, capsys):
+    """A press as the script's last event: the session ended ('script ended') before the task began."""
+    (tmp_path / "ev.csv").write_text("time_s,switch,event\n0.5,1,press\n")
+    code, out, err = run(capsys, "play", files / "lib", "--device", "sim", "--no-realtime", "--input",
+                         f"script:{tmp_path / 'ev.csv'}", "--mode", "timed", "--log", tmp_path / "log")
+    assert code == 0, err
+    assert "ended by script ended" in out and "tasks: 1 started, 1 completed" in out, out

@@ -471,7 +471,7 @@ def test_api_actions_from_another_thread(traj, tmp_path):
         "ignored: moving (a start during motion never queues)", "pause"]
     ends = [m for m in seen if m["type"] == "task_end"]
     assert len(ends) == 1 and ends[0]["cause"] == "stop from app"
-    assert seen[-1]["type"] == "ended" and seen[-1]["end_cause"] == "quit from closed by the helper"
+    assert seen[-1]["type"] == "ended" and seen[-1]["end_cause"] == "the helper"
 
 
 def test_a_device_fault_ends_the_session_with_a_safety_event(traj, tmp_path):

@@ -223,7 +223,7 @@ def play(
         except KeyboardInterrupt as exc:
             interrupted = exc
             if session.started:
-                session.close()
+                session.close(cause=signal_name(exc))  # "ended by Ctrl-C", "ended by SIGTERM"
     if show:
         sys.stderr.write("\n")
     if interrupted is not None and not session.started:  # stopped before the loop ran: nothing moved

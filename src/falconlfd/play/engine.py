@@ -74,6 +74,8 @@ STOP_RAMP_SHARE = 0.25
 #: Engine statuses (what a mode and the app see); "starting" while the robot settles at the
 #: session's start (no task starts then).
 STATUSES = ("starting", "ready", "moving", "paused", "stopping")
+#: The source of a quit asked for by a helper (:meth:`PlayEngine.request_quit`), not by an input.
+_REQUEST = "helper"
 _HIGHLIGHT_LEDS = (LED_GREEN, LED_BLUE, LED_RED, LED_GREEN | LED_BLUE, LED_BLUE | LED_RED,
                    LED_GREEN | LED_RED, LED_GREEN | LED_BLUE | LED_RED)
 
@@ -376,7 +378,8 @@ class PlayEngine:
         elif kind == "release" and ev.switch in self.stop_switches:
             reason = "ignored: stop switch released"
         elif kind == "quit":
-            self._quit = f"quit from {ev.source}"
+            # a helper's request says its own cause ("Ctrl-C"); an input's: where the quit came from
+            self._quit = (ev.detail or "quit") if ev.source == _REQUEST else f"quit from {ev.source}"
             reason = self._apply(Command("stop", cause=self._quit), t) if self.run is not None else "quit"
         elif kind == "task":
             idx = self._item_named(ev.detail)
@@ -426,7 +429,9 @@ class PlayEngine:
                 return f"refused: {self.status} (a start during motion never queues)"
             if self.status == "starting":
                 return "refused: starting (the robot settles before the first task)"
-            if self._quit or self._session_over(t):
+            # not _session_over: the spent scripts' test would end the session on the very press
+            # that starts this task (a script whose last event is that press)
+            if self._quit or self._limit_reached(t):
                 return "refused: the session is ending"
             speed = float(np.linalg.norm(self._v)) if np.all(np.isfinite(self._v)) else math.inf
             if speed > self.rest_speed:
@@ -542,17 +547,23 @@ class PlayEngine:
     # ---- ending -----------------------------------------------------------------------
     def request_quit(self, cause: str = "quit") -> None:
         """End the session (a running task is stopped first); safe from any thread."""
-        self.post(InputEvent(0.0, "quit", 0, cause))
+        self.post(InputEvent(0.0, "quit", 0, _REQUEST, cause))
+
+    def _limit_reached(self, t: float) -> bool:
+        """Whether ``--until`` (tasks or time) has been reached."""
+        if self.until_tasks is not None and self.counts["completed"] >= self.until_tasks:
+            return True
+        return self.until_time is not None and t >= self.until_time
 
     def _session_over(self, t: float) -> bool:
         if self._quit:
             return True
         if self.until_tasks is not None and self.counts["completed"] >= self.until_tasks:
-            return True
+            return True  # before the spent scripts: "tasks done" when both hold
         if self.until_time is None and self._inputs_spent(t):
             self._quit = "script ended"
             return True
-        return self.until_time is not None and t >= self.until_time
+        return self._limit_reached(t)
 
     def _inputs_spent(self, t: float) -> bool:
         """Whether nothing can start another task: every input is a script that has played

@@ -629,10 +629,11 @@ class PlaySession:
                 item = names.index(item)
         self._post("select", int(item))
 
-    def close(self, timeout: float | None = 30.0) -> dict:
-        """End the session (a running task is stopped first) and return the summary."""
+    def close(self, timeout: float | None = 30.0, cause: str = "the helper") -> dict:
+        """End the session (a running task is stopped first) and return the summary; ``cause``
+        is the summary's ``end_cause`` (``"Ctrl-C"``, ``"SIGTERM"`` from the CLI)."""
         if self.engine is not None and not self._done.is_set():
-            self.engine.request_quit("closed by the helper")
+            self.engine.request_quit(cause)
         return self.wait(timeout)
 
     def end(self, cause: str = "ended by the helper") -> None:
