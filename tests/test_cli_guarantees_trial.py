@@ -121,3 +121,14 @@ def test_a_script_ending_on_the_press_that_starts_a_task_plays_that_task(files, 
                          f"script:{tmp_path / 'ev.csv'}", "--mode", "timed", "--log", tmp_path / "log")
     assert code == 0, err
     assert "ended by script ended" in out and "tasks: 1 started, 1 completed" in out, out
+
+
+@pytest.mark.parametrize("which", ["traj", "png", "dir"])
+def test_replay_profile_that_is_not_a_profile_is_one_line(files, tmp_path, capsys, which):
+    (tmp_path / "pic.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    (tmp_path / "d").mkdir()
+    profile = {"traj": files / "traj.h5", "png": tmp_path / "pic.png", "dir": tmp_path / "d"}[which]
+    code, out, err = run(capsys, "replay", files / "traj.h5", "--device", "sim", "--profile", profile,
+                         "-o", tmp_path / "r.h5")
+    assert code == 2 and err.startswith(f"error: {profile}:") and "device profile" in err, err
+    assert not (tmp_path / "r.h5").exists()

@@ -146,8 +146,13 @@ def load_profile(path: str | os.PathLike[str]) -> DeviceProfile:
         text = path.read_text()
     except FileNotFoundError:
         raise ProfileFileError(path, "no such device profile") from None
+    except IsADirectoryError:
+        raise ProfileFileError(path, "is a directory, not a device profile (a .json file)") from None
     except OSError as exc:
         raise ProfileFileError(path, f"cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:  # an HDF5 file, a picture: not text
+        raise ProfileFileError(path, "not a text file, so not a device profile (a JSON file written by "
+                                     "`falconlfd identify -o`)") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
