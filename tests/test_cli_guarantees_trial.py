@@ -132,3 +132,22 @@ def test_replay_profile_that_is_not_a_profile_is_one_line(files, tmp_path, capsy
                          "-o", tmp_path / "r.h5")
     assert code == 2 and err.startswith(f"error: {profile}:") and "device profile" in err, err
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_study_into_the_folder_of_another_grid_needs_force(tmp_path, capsys):
+    """Re-running into an earlier study's --out with other values replaced its table.md silently."""
+    from dataclasses import asdict
+
+    from falconlfd.study import StudyGrid
+
+    s = tmp_path / "s"
+    s.mkdir()
+    old = StudyGrid(toys=(0.0, 40.0, 80.0), mismatch=(1.0,), noise=(0.0,), seeds=(0, 1), plants=("sim",),
+                    identified=(False,))
+    (s / "grid.json").write_text(json.dumps(asdict(old)))
+    (s / "table.md").write_text("the earlier grid's table")
+    argv = ["study", "robustness", "-o", s, "--toys", "0,40", "--mismatch", "1", "--noise", "0", "--seeds", "2",
+            "--plants", "sim", "--identification", "without", "--workers", "1", "--no-plots"]
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and "another grid" in err and "toys [0.0, 40.0, 80.0]" in err and "--force" in err, err
+    assert (s / "table.md").read_text() == "the earlier grid's table"

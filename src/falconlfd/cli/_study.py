@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from . import app
-from ._common import bounded, caps, check_output_dir, signal_name
+from ._common import Force, bounded, caps, check_output_dir, signal_name
 
 #: At most this many cases in one study (each is a replay of a few seconds); more is a typo.
 MAX_CASES = 20000
@@ -81,6 +81,7 @@ def robustness(
         help=f"Workers of the local cluster (default: the cores) [1 to {MAX_WORKERS}].",
         min=1, max=MAX_WORKERS)] = None,
     plots: Annotated[bool, typer.Option(help="Draw the plots.")] = True,
+    force: Force = False,
 ) -> None:
     """Sweep toys, mismatch, noise, seeds and plants, with and without identification; write
     cases.csv, table.md and plots. Finished cases are kept: run again to resume. At most
@@ -115,10 +116,21 @@ def robustness(
                              "another --out") from None
         if not isinstance(old, dict):
             raise InputError(f"--out {out}: {out / 'grid.json'} is not a study's grid; choose another --out")
-        typer.echo(f"resuming the study in {out} (earlier grid: {len(old.get('toys', []))} toys, "
-                   f"{len(old.get('noise', []))} noise levels)", err=True)
     grid = StudyGrid(toys=toy_v, mismatch=mis_v, noise=noise_v, seeds=tuple(range(seeds)), plants=plant_v,
                      identified=ident, identify_duration=identify_duration)
+    if out.is_dir() and (out / "grid.json").exists():
+        import json
+        from dataclasses import asdict
+
+        new = json.loads(json.dumps(asdict(grid)))
+        differ = [k for k in new if old.get(k) != new[k]]
+        if differ and not force:  # its table.md and cases.csv are another grid's results
+            was = "; ".join(f"{k} {old.get(k)}" for k in differ)
+            raise InputError(f"--out {out} holds a study of another grid ({was}); its table.md and cases.csv "
+                             "would be replaced: pass --force to replace them (finished cases are reused), "
+                             "or choose another --out")
+        typer.echo(f"resuming the study in {out} (earlier grid: {len(old.get('toys', []))} toys, "
+                   f"{len(old.get('noise', []))} noise levels)", err=True)
     con = Console()
     state = {"done": 0, "total": n_cases}
 
