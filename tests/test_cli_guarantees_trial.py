@@ -146,8 +146,8 @@ def test_study_into_the_folder_of_another_grid_needs_force(tmp_path, capsys):
                     identified=(False,))
     (s / "grid.json").write_text(json.dumps(asdict(old)))
     (s / "table.md").write_text("the earlier grid's table")
-    argv = ["study", "robustness", "-o", s, "--toys", "0,40", "--mismatch", "1", "--noise", "0", "--seeds", "2",
-            "--plants", "sim", "--identification", "without", "--workers", "1", "--no-plots"]
+    argv = ["study", "robustness", "-o", s, "--toys", "0,40", "--mismatch", "1", "--noise", "0",
+            "--seeds", "2", "--plants", "sim", "--identification", "without", "--workers", "1", "--no-plots"]
     code, out, err = run(capsys, *argv)
     assert code == 2 and "another grid" in err and "toys [0.0, 40.0, 80.0]" in err and "--force" in err, err
     assert (s / "table.md").read_text() == "the earlier grid's table"
