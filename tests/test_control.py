@@ -324,3 +324,33 @@ def test_composite_update_learns_a_toy_faster_than_the_tracking_error_alone():
         return t[bad].max() - 0.5 if bad.any() else 0.0
 
     assert settle() < 0.6 < settle(composite_time=0.0)
+
+
+def test_a_reading_that_is_not_fresh_keeps_the_rate_estimate():
+    # a reply that may be an older one (Reading.fresh False, after a re-send) has encoders
+    # sampled up to a timeout before its time stamp: its ticks must not enter the rate
+    import dataclasses
+
+    sim = FalconSimulator(seed=3)
+    r = sim.reset()
+    c = make_controller("adaptive")
+    c.reset(r)
+    x0 = np.array(r.truth["x"])
+    tau = np.zeros(3)
+    for _ in range(50):
+        r = sim.step(tau)
+        tau = c.step(r, x0, np.zeros(3), np.zeros(3))
+    v_before = c.state.v.copy()
+    r = sim.step(tau)
+    jumped = dataclasses.replace(r, ticks=tuple(int(k) + 4 for k in r.ticks), t=r.t - 0.0008)
+    c.step(dataclasses.replace(jumped, fresh=False), x0, np.zeros(3), np.zeros(3))
+    assert np.allclose(c.state.v, v_before, atol=1e-9)  # held, though the position moved 4 ticks
+    other = make_controller("adaptive")
+    other.reset(sim.reset())
+    for _ in range(50):
+        rr = sim.step(np.zeros(3))
+        other.step(rr, x0, np.zeros(3), np.zeros(3))
+    rr = sim.step(np.zeros(3))
+    other.step(dataclasses.replace(rr, ticks=tuple(int(k) + 4 for k in rr.ticks), t=rr.t - 0.0008),
+               x0, np.zeros(3), np.zeros(3))
+    assert np.linalg.norm(other.state.v) > 0.05  # the same reading taken as fresh: a rate spike (m/s)

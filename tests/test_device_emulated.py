@@ -448,3 +448,49 @@ def test_firmware_answer_may_take_a_second_after_the_upload():
     dev.reset()
     assert link.mode == "firmware" and link.uploads == 1
     assert clock.now() >= 0.6
+
+
+def test_a_reading_that_may_be_an_older_reply_is_not_fresh():
+    # after a re-send the reply taken may be the first send's, sampled a timeout earlier
+    # than it arrived: Reading.fresh says so, and the controller keeps its rate over it
+    dev = _ready()
+    assert dev.step(np.zeros(3)).fresh
+    dev.link.inject("drop", n=1)
+    assert not dev.step(np.zeros(3)).fresh  # the re-send's
+    # the next exchange waits for the first send's reply too (it never comes: counted lost)
+    assert not dev.step(np.zeros(3)).fresh and dev.stats.lost == 1
+    assert dev.step(np.zeros(3)).fresh
+    dev.link.inject("late", n=1)  # virtual time: it arrives with the re-send's reply
+    assert not dev.step(np.zeros(3)).fresh
+    assert dev.step(np.zeros(3)).fresh
+
+
+def test_physics_follows_the_clock_in_real_time():
+    # a real Falcon moves in real time: a command on time steps the physics one period, a
+    # late one the periods it missed, commands bunched behind it none; a long gap pauses
+    clock = FakeClock()
+    dev = emulated_falcon(seed=0, homed=True, realtime=True, clock=clock,
+                          link_options={"reply_latency": 0.0002})
+    dev.reset()
+    sim = dev.link.sim
+    tau = np.zeros(3)
+
+    def at(t):
+        clock.advance(t - clock.now())
+        dev.step(tau)
+        return round(sim.t / sim.dt)
+
+    t0 = clock.now() + 0.1
+    k0 = at(t0)  # after a gap over MAX_CATCH_UP: the physics resumes here, one period
+    assert [at(t0 + 0.001 * i) - k0 for i in (1, 2, 3)] == [1, 2, 3]  # on time: one each
+    assert at(t0 + 0.0066) - k0 == 7  # 3.6 ms late: the periods due since (to the nearest)
+    skipped = dev.link.physics_skipped
+    assert at(t0 + 0.0069) - k0 == 7 and dev.link.physics_skipped == skipped + 1  # bunched: none
+    assert at(t0 + 0.008) - k0 == 8
+    assert at(t0 + 0.5) - k0 == 9  # a gap over MAX_CATCH_UP: the physics paused, one period
+    assert at(t0 + 0.501) - k0 == 10
+    virtual = _ready()  # virtual time: one period per command, as always
+    n = round(virtual.link.sim.t / virtual.link.sim.dt)
+    virtual.step(tau)
+    virtual.step(tau)
+    assert round(virtual.link.sim.t / virtual.link.sim.dt) == n + 2

@@ -73,6 +73,12 @@ class Reading:
     truth : dict, optional
         Ground truth a simulated plant can expose for logging and tests (``x``, ``v``,
         ``payload`` ...). Controllers must never read it.
+    fresh : bool
+        Whether the encoders were sampled when ``t`` says: False when the device's reply
+        may be an older one (a re-send this cycle, or the newest of replies owed from an
+        earlier cycle), whose sample is up to a reply timeout older than its arrival. A
+        controller keeps its rate estimate over such a reading (a tick over a wrong
+        fraction of a period reads as a rate many times the real one).
     """
 
     t: float
@@ -82,6 +88,7 @@ class Reading:
     q: tuple[float, float, float] | None = None
     qd: tuple[float, float, float] | None = None
     truth: dict[str, Any] | None = field(default=None, compare=False)
+    fresh: bool = True
 
 
 @runtime_checkable

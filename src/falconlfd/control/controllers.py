@@ -180,7 +180,8 @@ class _Measured:
         """Update x, v, J, J_dot from the reading; return the time step since the last one."""
         tr = self.tracker
         q = tr.reading_angles(r)
-        qd = self.estimator.update(r.t, q, r.qd)
+        # a reading that may be an older reply (Reading.fresh) keeps the rate estimate
+        qd = self.estimator.update(r.t, q, r.qd) if r.fresh else self.estimator.qd
         if not tr.solve(q):
             raise ControllerError(f"forward kinematics failed at t = {r.t:.3f} s for ticks {r.ticks} "
                                   "(grip outside the reach, or encoders not homed)")

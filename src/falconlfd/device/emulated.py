@@ -88,6 +88,10 @@ PAPER_REACH = ((0.005, -0.052, 0.108), (0.0, 0.05, 0.14))
 #: Faults :meth:`EmulatedFalconLink.inject` knows.
 FAULTS = ("drop", "late", "corrupt", "stall", "unstall", "unplug", "fail_handshake", "corrupt_echo",
           "power_cycle")
+#: Longest gap (s) between two commands the physics catches up over when it follows the
+#: clock (``physics_clock``); after a longer one (no command: between runs, a paused
+#: process) it resumes from where it was, as the simulator did before.
+MAX_CATCH_UP = 0.02
 #: Firmware behaviours of the homing-mode bit the emulated Falcon can model.
 HOMING_MODELS = ("libnifalcon", "latched")
 _CORRUPT_MODES = ("frame", "nibble", "truncate", "junk")
@@ -166,6 +170,14 @@ class EmulatedFalconLink:
         Probability that a reply is lost on the wire (seeded by ``seed``).
     homing_model : {"libnifalcon", "latched"}
         When the homed flags are reported (see the module notes).
+    physics_clock : bool, optional
+        Real time only: the physics follows the wire's clock, as a real Falcon's does: a
+        command steps the simulator by the whole periods elapsed since the first command
+        (rounded to the nearest), so a command on time steps it once, a late one more, and
+        commands bunched behind a late reply (or a re-send) step it not at all; gaps over
+        :data:`MAX_CATCH_UP` are not simulated (the physics pauses, as between sessions).
+        False: one period per command, whenever it comes (virtual time always is).
+        Default: ``realtime``.
     """
 
     def __init__(self, sim=None, *, p0=None, realtime: bool = False, hand: Callable | None = None,
@@ -174,7 +186,7 @@ class EmulatedFalconLink:
                  expected_image: bytes | None = None, hold_until_homed: bool = True,
                  history: int = 200_000, seed: int | None = None, name: str = "emulated Falcon",
                  clock=None, reply_latency: float = 0.0, drop_rate: float = 0.0,
-                 homing_model: str = "libnifalcon") -> None:
+                 homing_model: str = "libnifalcon", physics_clock: bool | None = None) -> None:
         if homing_model not in HOMING_MODELS:
             raise ValueError(f"homing_model must be one of {HOMING_MODELS}, got {homing_model!r}")
         if not 0.0 <= drop_rate < 1.0:
@@ -193,6 +205,10 @@ class EmulatedFalconLink:
         self.dropped = 0  # replies lost on the wire (injected or at random)
         self.late_sent = 0  # replies delivered late
         self.dt = float(sim.dt)
+        self.physics_clock = self.realtime if physics_clock is None else bool(physics_clock) and self.realtime
+        self._phys_t0 = -1  # ns of the first command's period (physics on the clock)
+        self._phys_steps = 0
+        self.physics_skipped = 0  # commands that found their period simulated already
         self._p0 = p0
         self._buttons = buttons
         self.homing_time = float(homing_time)
@@ -235,6 +251,7 @@ class EmulatedFalconLink:
     # ---- device state --------------------------------------------------------------------
     def _power_up(self, firmware_loaded: bool = False, homed: bool = False) -> None:
         r = self.sim.reset() if self._p0 is None else self.sim.reset(self._p0)
+        self._phys_t0 = -1
         self._rest = np.array(r.truth["x"], dtype=float) if r.truth and "x" in r.truth else None
         self._reading = r
         self._hold = False
@@ -505,7 +522,10 @@ class EmulatedFalconLink:
         tau[0] = f0 * FIRMWARE_SIGN  # back to model counts: the inverse of model_to_firmware
         tau[1] = f1 * FIRMWARE_SIGN
         tau[2] = f2 * FIRMWARE_SIGN
-        r = self._reading = self.sim.step(tau)
+        if self.physics_clock:
+            r = self._step_on_clock(tau)
+        else:
+            r = self._reading = self.sim.step(tau)
         if self._schedule:
             self._run_schedule()
         if info & HOMING_MODE and self._homed_axes < 3:
@@ -554,6 +574,25 @@ class EmulatedFalconLink:
             q.append((max(due, q[-1][0]) if q else due, out))
         else:
             self._out += out
+
+    def _step_on_clock(self, tau):
+        """Step the physics to the wire's clock (see ``physics_clock``): the reading after
+        the last period due now."""
+        now = self.clock.now_ns()
+        dt_ns = self.dt * 1e9
+        due = 0 if self._phys_t0 < 0 else int((now - self._phys_t0) / dt_ns + 0.5) + 1
+        n = due - self._phys_steps
+        if self._phys_t0 < 0 or n > MAX_CATCH_UP / self.dt:  # the first command, or after a pause
+            self._phys_t0 = now
+            self._phys_steps = 0
+            n = 1
+        if n <= 0:
+            self.physics_skipped += 1
+            return self._reading
+        for _ in range(n):
+            self._reading = self.sim.step(tau)
+        self._phys_steps += n
+        return self._reading
 
     def _corrupted(self, p: bytes, mode: str) -> bytes:
         b = bytearray(p)

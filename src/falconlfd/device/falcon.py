@@ -507,10 +507,13 @@ class FalconDevice(PlantBase):
                 if sent > self.retries:
                     self._owed = 0
                     self._stalled()
+            # this command's own reply, sampled when it was sent: one send, every owed reply in
+            fresh = sent == 1 and got >= need
             newer, extra = self._drain()  # packets already on the host behind this one
             if newer is not None:
                 p = newer
                 got += extra
+                fresh = False  # more replies than commands: which sample it is, is not known
             if got > 1:  # older replies were waiting: keep the newest, the link caught up
                 stats.stale += got - 1
                 stats.lagged += 1
@@ -539,7 +542,7 @@ class FalconDevice(PlantBase):
         t = self.clock.now() - self._t0 if self.realtime else self._n * self.dt
         truth = self._truth() if self._truth is not None else None
         homed = (info & HOMED_ALL) == HOMED_ALL or (self._homed_here and self.homing_bit == "while_homing")
-        return Reading(t, (e0, e1, e2), info & BUTTONS_MASK, homed, truth=truth)
+        return Reading(t, (e0, e1, e2), info & BUTTONS_MASK, homed, truth=truth, fresh=fresh)
 
     def _zero_after_failure(self, exc: BaseException) -> None:
         """Best effort: send the zero-torque packet after ``exc``; say in its notes whether it went."""
