@@ -151,3 +151,66 @@ def test_study_into_the_folder_of_another_grid_needs_force(tmp_path, capsys):
     code, out, err = run(capsys, *argv)
     assert code == 2 and "another grid" in err and "toys [0.0, 40.0, 80.0]" in err and "--force" in err, err
     assert (s / "table.md").read_text() == "the earlier grid's table"
+
+
+def _full_open(real_open):
+    """``open`` whose files written in binary mode fail as on a full disk."""
+    import errno
+
+    class Full:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+    def fake(file, mode="r", *args, **kwargs):
+        fh = real_open(file, mode, *args, **kwargs)
+        return Full(fh) if mode == "wb" else fh
+    return fake
+
+
+@pytest.mark.parametrize("cmd", ["fit", "rescale"])
+def test_a_full_disk_is_one_error_line_and_keeps_the_old_file(files, tmp_path, capsys, monkeypatch, cmd):
+    """HDF5 written straight to a full disk crashed the process (exit 139, tracebacks from h5py's
+    destructors, a stray temporary file); now the file is built in memory and written plainly."""
+    import builtins
+
+    from falconlfd import _io
+
+    out = tmp_path / "t.h5"
+    out.write_bytes(b"the old file")
+    monkeypatch.setattr(_io, "open", _full_open(builtins.open), raising=False)
+    argv = (["fit", files / "demo.h5"] if cmd == "fit" else ["rescale", files / "traj.h5", "--speed", "0.5"])
+    code, _, err = run(capsys, *argv, "-o", out, "--force")
+    assert code == 2 and f"{out}: No space left on device" in err, err
+    assert out.read_bytes() == b"the old file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.h5"]  # no temporary file left
+
+
+def test_a_real_full_file_system(files, tmp_path, capsys):
+    """The same on a real full file system (a 64 KiB tmpfs), where root may mount one."""
+    import os
+    import subprocess as sp
+
+    full = tmp_path / "full"
+    full.mkdir()
+    if os.geteuid() != 0 or sp.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)],
+                                   capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here")
+    try:
+        cli = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+        p = sp.run([sys.executable, "-c", cli,
+                    "fit", str(files / "demo.h5"), "-o", str(full / "t.h5")], capture_output=True, text=True,
+                   timeout=300)
+        assert p.returncode == 2, p.stderr[-2000:]
+        assert "Traceback" not in p.stderr and f"{full / 't.h5'}: No space left on device" in p.stderr
+        assert not any(full.iterdir())
+    finally:
+        sp.run(["umount", str(full)], check=False)

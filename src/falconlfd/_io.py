@@ -8,7 +8,7 @@ import pathlib
 import tempfile
 from collections.abc import Iterator
 
-__all__ = ["atomic_path"]
+__all__ = ["atomic_path", "atomic_h5"]
 
 
 def _read_umask() -> int:
@@ -60,3 +60,29 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def atomic_h5(path: str | os.PathLike[str]):
+    """Yield an ``h5py.File`` built in memory; on success its bytes are written to ``path``
+    through :func:`atomic_path` with plain file I/O.
+
+    HDF5 writing straight to a full disk fails in its flushes and destructors (errors
+    printed from ``__dealloc__``, then a crash of the whole process); written this way a full
+    disk is one ``OSError`` (ENOSPC) naming ``path``, the temporary file is removed and the
+    old file stays. On an exception in the block nothing is written.
+    """
+    import io
+
+    import h5py
+
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        yield f
+    try:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            fh.write(buf.getbuffer())
+    except OSError as exc:  # a full disk: name the file asked for
+        if exc.filename is None and exc.strerror and not str(exc.strerror).startswith(f"{path}:"):
+            raise OSError(exc.errno, f"{path}: {exc.strerror}") from None
+        raise

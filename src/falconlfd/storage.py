@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from ._io import atomic_path
+from ._io import atomic_h5, atomic_path
 from .demonstration import Demonstration
 from .errors import InputError
 from .kinematics import WORKSPACE_BOX, in_workspace, ticks_to_angles
@@ -173,12 +173,11 @@ def _write_root(f, kind: str) -> None:
 # ----------------------------------------------------------------------------- saving
 def save_demonstration(demo: Demonstration, path: str | os.PathLike[str]) -> pathlib.Path:
     """Write ``demo`` to an HDF5 file at ``path`` atomically; returns the path."""
-    import h5py
 
     if not isinstance(demo, Demonstration):
         raise InputError(f"demo must be a Demonstration, got {type(demo).__name__}")
     arrays = _demo_arrays(demo)
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_h5(path) as f:
         _write_root(f, "demonstration")
         _write_group(f, "demonstration", _DEMO_FIELDS, arrays, demo.meta)
     return pathlib.Path(path)
@@ -187,7 +186,6 @@ def save_demonstration(demo: Demonstration, path: str | os.PathLike[str]) -> pat
 def save_trajectory(traj: Trajectory, path: str | os.PathLike[str], *,
                     source: Demonstration | None = None) -> pathlib.Path:
     """Write ``traj`` (and optionally its ``source`` demonstration) to ``path`` atomically."""
-    import h5py
 
     if not isinstance(traj, Trajectory):
         raise InputError(f"traj must be a Trajectory, got {type(traj).__name__}")
@@ -195,7 +193,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike[str], *,
         raise InputError(f"source must be a Demonstration, got {type(source).__name__}")
     arrays = {k: getattr(traj, k) for k in _TRAJ_FIELDS}
     src = _demo_arrays(source) if source is not None else None
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_h5(path) as f:
         _write_root(f, "trajectory")
         _write_group(f, "trajectory", _TRAJ_FIELDS, arrays, traj.meta)
         f["trajectory"].attrs["rate"] = float(traj.rate)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .._io import atomic_path
+from .._io import atomic_h5
 from ..errors import InputError
 
 __all__ = [
@@ -221,9 +221,8 @@ class RunLog:
         """Write the log to HDF5 (atomically): one dataset per column with ``unit`` and
         ``description`` attributes; ``dt``, ``realtime``, ``start_index`` and ``meta`` as
         attributes of the root."""
-        import h5py
 
-        with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        with atomic_h5(path) as f:
             f.attrs["format"] = "falconlfd.runlog"
             f.attrs["version"] = 1
             f.attrs["dt"] = self.dt
