@@ -154,7 +154,7 @@ def test_study_into_the_folder_of_another_grid_needs_force(tmp_path, capsys):
 
 
 def _full_open(real_open):
-    """``open`` whose files written in binary mode fail as on a full disk."""
+    """``open`` whose files opened for writing fail as on a full disk."""
     import errno
 
     class Full:
@@ -172,11 +172,11 @@ def _full_open(real_open):
 
     def fake(file, mode="r", *args, **kwargs):
         fh = real_open(file, mode, *args, **kwargs)
-        return Full(fh) if mode == "wb" else fh
+        return Full(fh) if mode in ("wb", "w") else fh
     return fake
 
 
-@pytest.mark.parametrize("cmd", ["fit", "rescale"])
+@pytest.mark.parametrize("cmd", ["fit", "rescale", "export"])
 def test_a_full_disk_is_one_error_line_and_keeps_the_old_file(files, tmp_path, capsys, monkeypatch, cmd):
     """HDF5 written straight to a full disk crashed the process (exit 139, tracebacks from h5py's
     destructors, a stray temporary file); now the file is built in memory and written plainly."""
@@ -184,14 +184,18 @@ def test_a_full_disk_is_one_error_line_and_keeps_the_old_file(files, tmp_path, c
 
     from falconlfd import _io
 
-    out = tmp_path / "t.h5"
+    out = tmp_path / ("t.csv" if cmd == "export" else "t.h5")
     out.write_bytes(b"the old file")
-    monkeypatch.setattr(_io, "open", _full_open(builtins.open), raising=False)
-    argv = (["fit", files / "demo.h5"] if cmd == "fit" else ["rescale", files / "traj.h5", "--speed", "0.5"])
+    from falconlfd import storage
+
+    for module in (_io, storage):  # the HDF5 bytes are written in _io, the CSV in storage
+        monkeypatch.setattr(module, "open", _full_open(builtins.open), raising=False)
+    argv = {"fit": ["fit", files / "demo.h5"], "rescale": ["rescale", files / "traj.h5", "--speed", "0.5"],
+            "export": ["export", files / "traj.h5"]}[cmd]
     code, _, err = run(capsys, *argv, "-o", out, "--force")
     assert code == 2 and f"{out}: No space left on device" in err, err
     assert out.read_bytes() == b"the old file"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.h5"]  # no temporary file left
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]  # no temporary file left
 
 
 def test_a_real_full_file_system(files, tmp_path, capsys):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import pathlib
 import tempfile
@@ -18,6 +19,8 @@ def _read_umask() -> int:
 
 
 _UMASK = _read_umask()
+#: errno values of a full file system (or quota, or file size limit) while writing an output.
+_DISK_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
 
 
 @contextlib.contextmanager
@@ -42,6 +45,8 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
             yield tmp_path
         except OSError as exc:  # name the file the user asked for, not the temporary one
             text = str(exc)
+            if exc.filename is None and exc.errno in _DISK_FULL:  # a write to the target's file system
+                raise OSError(exc.errno, f"{target}: {exc.strerror or text}") from None
             if tmp_path.name in text:
                 if exc.strerror:
                     raise OSError(exc.errno, f"{target}: {exc.strerror}") from None
@@ -79,10 +84,5 @@ def atomic_h5(path: str | os.PathLike[str]):
     buf = io.BytesIO()
     with h5py.File(buf, "w") as f:
         yield f
-    try:
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            fh.write(buf.getbuffer())
-    except OSError as exc:  # a full disk: name the file asked for
-        if exc.filename is None and exc.strerror and not str(exc.strerror).startswith(f"{path}:"):
-            raise OSError(exc.errno, f"{path}: {exc.strerror}") from None
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(buf.getbuffer())
