@@ -198,8 +198,9 @@ def test_a_full_disk_is_one_error_line_and_keeps_the_old_file(files, tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]  # no temporary file left
 
 
-def test_a_real_full_file_system(files, tmp_path, capsys):
-    """The same on a real full file system (a 64 KiB tmpfs), where root may mount one."""
+@pytest.fixture
+def full_fs(tmp_path):
+    """A real small file system (a 64 KiB tmpfs), where root may mount one; filled by the test."""
     import os
     import subprocess as sp
 
@@ -208,13 +209,21 @@ def test_a_real_full_file_system(files, tmp_path, capsys):
     if os.geteuid() != 0 or sp.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)],
                                    capture_output=True).returncode != 0:
         pytest.skip("cannot mount a small tmpfs here")
-    try:
-        cli = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
-        p = sp.run([sys.executable, "-c", cli,
-                    "fit", str(files / "demo.h5"), "-o", str(full / "t.h5")], capture_output=True, text=True,
-                   timeout=300)
-        assert p.returncode == 2, p.stderr[-2000:]
-        assert "Traceback" not in p.stderr and f"{full / 't.h5'}: No space left on device" in p.stderr
-        assert not any(full.iterdir())
-    finally:
-        sp.run(["umount", str(full)], check=False)
+    yield full
+    sp.run(["umount", "-l", str(full)], check=False)  # lazy: a file still open does not keep it mounted
+
+
+def test_a_real_full_file_system(files, full_fs):
+    """The same on a real full file system: HDF5 itself crashed there."""
+    cli = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+    argv = ["fit", str(files / "demo.h5"), "-o", str(full_fs / "t.h5")]
+    p = subprocess.run([sys.executable, "-c", cli, *argv],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr and f"{full_fs / 't.h5'}: No space left on device" in p.stderr
+    assert not any(full_fs.iterdir())
+
+
+def test_a_library_on_a_full_file_system_is_not_called_damaged(files, full_fs, capsys):
+    code, _, err = run(capsys, "tasks", full_fs / "lib", "add", "reach", files / "traj.h5")
+    assert code == 2 and "the file system is full" in err and "damaged" not in err, err

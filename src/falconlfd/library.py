@@ -380,7 +380,7 @@ class TaskLibrary:
             db.execute("PRAGMA synchronous = NORMAL")
             self._migrate(db, db_path)
         except sqlite3.DatabaseError as exc:
-            raise LibraryError(f"{db_path}: damaged or not a falconlfd library ({exc})") from None
+            raise LibraryError(f"{db_path}: {_db_problem(exc, db_path)}") from None
         return db
 
     def _migrate(self, db: sqlite3.Connection, db_path: pathlib.Path) -> None:
@@ -787,6 +787,22 @@ def parse_segment(text: str) -> Segment:
     except ValueError:
         raise LibraryError(f"segment {text!r}: expected NAME:START-END in seconds, "
                            "e.g. 'pick up:0-2.5'") from None
+
+
+def _db_problem(exc: sqlite3.DatabaseError, db_path: pathlib.Path) -> str:
+    """What an SQLite error opening a library means to a helper: a full or read-only disk is
+    not a damaged library."""
+    text = str(exc)
+    try:
+        free = shutil.disk_usage(db_path.parent).free
+    except OSError:
+        free = None
+    if "disk is full" in text or (free is not None and free < 1 << 20 and (
+            "disk I/O error" in text or "rollback" in text)):
+        return f"cannot write the library: the file system is full ({free or 0} bytes free); make room"
+    if "readonly" in text or "read-only" in text:
+        return f"cannot write the library: it is read-only here ({text})"
+    return f"damaged or not a falconlfd library ({text})"
 
 
 def check_taskset(path: str | os.PathLike[str]) -> int:
