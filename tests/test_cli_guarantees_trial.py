@@ -227,3 +227,16 @@ def test_a_real_full_file_system(files, full_fs):
 def test_a_library_on_a_full_file_system_is_not_called_damaged(files, full_fs, capsys):
     code, _, err = run(capsys, "tasks", full_fs / "lib", "add", "reach", files / "traj.h5")
     assert code == 2 and "the file system is full" in err and "damaged" not in err, err
+
+
+@pytest.mark.parametrize("error, said", [("KeyboardInterrupt: ", "interrupted (Ctrl-C)"),
+                                         ("KeyboardInterrupt: signal SIGTERM", "interrupted (SIGTERM)")])
+def test_show_of_an_interrupted_run_log_names_the_signal(files, tmp_path, capsys, error, said):
+    """It read 'interrupted (KeyboardInterrupt: )' after a Ctrl-C."""
+    log = RunLog.load(files / "run.h5")
+    log.meta.update(stop_reason="interrupted", error=error)
+    log.save(tmp_path / "i.h5")
+    code, out, err = run(capsys, "show", tmp_path / "i.h5")
+    assert code == 0, err
+    row = " ".join(next(ln for ln in out.splitlines() if "ended" in ln).replace("│", " ").split())
+    assert row == f"ended {said}", row

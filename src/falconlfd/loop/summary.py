@@ -58,7 +58,7 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
             ("cycles", f"{n} ({n * log.dt:.3f} s at {1.0 / log.dt:.6g} Hz, "
                        f"{'real' if log.realtime else 'virtual'} time)")]
     reason = str(m.get("stop_reason", "?"))
-    rows.append(("ended", reason + (f" ({m['error']})" if m.get("error") else "")))
+    rows.append(("ended", reason + (f" ({_error_text(str(m['error']))})" if m.get("error") else "")))
     if m.get("mode") == "replay":
         n_app = int(log.rows(PHASE_APPROACH).sum())
         gap = meta_number(m.get("start_gap"))
@@ -127,6 +127,16 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     if m.get("failed_cycle") is not None:
         rows.append(("failed cycle", f"row {int(m['failed_cycle'])} (kept in the log)"))
     return rows
+
+
+def _error_text(error: str) -> str:
+    """The log's error as a helper says it: an interruption by its signal (``Ctrl-C``,
+    ``SIGTERM``), not Python's ``KeyboardInterrupt: ``."""
+    kind, _, detail = error.partition(": ")
+    if kind == "KeyboardInterrupt":
+        detail = detail.strip()
+        return detail.removeprefix("signal ").strip() or "Ctrl-C"
+    return error
 
 
 def link_line(log: RunLog) -> str:
