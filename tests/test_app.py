@@ -316,6 +316,10 @@ def test_api_errors_are_clear(server):
     assert r.status_code == 404 and "no draft 'none'" in r.json()["detail"]
     r = httpx.post(base + "/api/teach/record", json={"trigger": "soon"}, headers=h)
     assert r.status_code == 409 and "trigger must be" in r.json()["detail"]
+    # a refused value speaks the page's words (it said 'toy_grams: ...')
+    r = httpx.post(base + "/api/drafts/none/save", json={"name": "x", "toy_grams": -5}, headers=h)
+    assert r.status_code == 422
+    assert r.json()["detail"] == "Weight (g) -5: Input should be greater than or equal to 0", r.json()
     r = httpx.get(base + "/docs", headers=h)  # the OpenAPI page, its assets served here (no CDN)
     assert r.status_code == 200 and "/docs-assets/swagger-ui-bundle.js" in r.text and "cdn" not in r.text
     assert httpx.get(base + "/docs-assets/swagger-ui-bundle.js", headers=h).status_code == 200

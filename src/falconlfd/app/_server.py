@@ -35,6 +35,7 @@ from importlib import resources
 from typing import Any
 
 from fastapi import Body, FastAPI, Header, Request, WebSocket, WebSocketDisconnect
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
@@ -96,6 +97,24 @@ class SwitchBody(BaseModel):
 
 class TaskBody(BaseModel):
     name: str
+
+
+#: The page's names of the request fields, for the messages of a refused value.
+FIELD_LABELS = {"name": "Name", "toy_name": "Toy", "toy_grams": "Weight (g)", "notes": "Notes",
+                "rate": "Speed", "start_mm": "Start (mm)", "end_mm": "End (mm)", "switch": "Switch"}
+
+
+def validation_message(errors) -> str:
+    """pydantic's errors as one line in the page's words: ``Weight (g) -5: Input should be
+    greater than or equal to 0`` (was ``toy_grams: ...``, the request's field name)."""
+    parts = []
+    for e in errors:
+        field = next((str(x) for x in reversed(tuple(e.get("loc", ()))) if isinstance(x, str)), "")
+        label = FIELD_LABELS.get(field, field) if field != "body" else "request"
+        given = e.get("input")
+        value = f" {given!r}" if isinstance(given, int | float | str) and not isinstance(given, bool) else ""
+        parts.append(f"{label}{value}: {e.get('msg', 'not accepted')}")
+    return "; ".join(parts) or "the request was not understood"
 
 
 #: SCHED_FIFO priority of the server's event-loop thread when the loop is paced as for a
@@ -254,6 +273,10 @@ def create_app(station: Station, *, token: str, port: int, hosts: tuple[str, ...
         if isinstance(exc, LibraryError) and "no task" in str(exc):
             status = 404
         return JSONResponse({"detail": str(exc)}, status_code=status)
+
+    @api.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        return JSONResponse({"detail": validation_message(exc.errors())}, status_code=422)
 
     @api.exception_handler(OSError)
     async def _os_error(request: Request, exc: OSError):
