@@ -282,6 +282,30 @@ def test_cli_replay_with_the_impedance_mode_and_a_wall(tmp_path, capsys, reach):
     assert code == 2 and "X,Y,Z:NX,NY,NZ" in capsys.readouterr().err
 
 
+def test_a_toy_put_on_while_blocked_is_learnt_after_the_release(tmp_path, capsys):
+    # the new-user trial: the approach hits a wall, the toy goes on while the grip is held
+    # there (the estimate frozen), the wall goes away. The toy's sag, unlearnt while the
+    # replay ramped up from rest (estimate held at rest, slowed as the deviation grew), read
+    # as a second contact that never released: paused until the time limit, toy -1.7 g
+    from falconlfd.cli import main
+    from falconlfd.experiment import Scenario, _demonstrate
+    from falconlfd.loop import RunLog
+    from falconlfd.storage import save_trajectory
+
+    _, _, traj = _demonstrate(Scenario())
+    p = save_trajectory(traj, tmp_path / "traj.h5")
+    code = main(["replay", str(p), "--controller", "impedance", "--payload", "+40g@0.5", "--wall",
+                 "0.003,-0.03,0.11:0,1,0", "--no-status", "-o", str(tmp_path / "r.h5")])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    events = out.split("impedance mode: contact events")[1].splitlines()[0]
+    assert events.count("contact at") == 1 and "release at" in events, events
+    log = RunLog.load(tmp_path / "r.h5")
+    assert log.meta["stop_reason"] == "completed"
+    np.testing.assert_allclose(log.x_d[log.n - 1], traj.end, atol=1e-9)
+    assert abs(log.payload_estimate_g[log.n - 1] - 40.0) < 4.0  # learnt, within 10 %
+
+
 @pytest.mark.parametrize(("wall", "message"), [("0,0,0.12:0,0,0", "normal must not be zero"),
                                                ("nan,0,0.12:0,0,1", "point")])
 def test_cli_replay_a_bad_wall_names_the_option(tmp_path, capsys, reach, wall, message):

@@ -101,6 +101,11 @@ from .controllers import ControllerError, TrackingController
 
 __all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "CONTACT", "FREE"]
 
+#: After a release, until the reference has moved for ``resolve_time``, contact by size
+#: needs this many times ``contact_deviation`` (a toy put on during the contact sags the
+#: grip while the estimate learns it; an obstacle that opposes the motion is still caught
+#: by the direction test at ``direction_deviation``).
+AFTER_RELEASE_FACTOR = 2.0
 #: Contact states (``ImpedanceController.contact``).
 FREE, CONTACT = 0, 1
 #: N/m (or N s/m) to the control package's counts/m^2 (count s/m^2).
@@ -317,6 +322,12 @@ class ImpedanceController(TrackingController):
         self.suspicions = 0
         self.opposing_impulse = 0.0  # N s, the last direction test's statistic
         self._p_hist: deque = deque()
+        # after a release, until the reference has moved for resolve_time: a toy put on or
+        # taken off during the contact (the estimate was frozen) shows only now, while the
+        # replay ramps up from rest; the estimate must learn it then, not hold (rest) or slow
+        # down (wary), else its sag reads as a new contact and the replay never resumes
+        self._after_release = False
+        self._moved_since_release = 0.0
 
     def reset(self, reading: Reading) -> None:
         super().reset(reading)
@@ -354,8 +365,8 @@ class ImpedanceController(TrackingController):
             elif self.suspect and t - self._suspect_t0 >= self.suspect_time:
                 self.suspect = False
         e_w = 0.25 * self.contact_deviation
-        self._wary = (_smooth((dev - e_w) / (self.contact_deviation - e_w)) if self.wary else 0.0) \
-            if self.contact == FREE else 1.0
+        self._wary = (_smooth((dev - e_w) / (self.contact_deviation - e_w))
+                      if self.wary and not self._after_release else 0.0) if self.contact == FREE else 1.0
         if self.suspect:
             self._wary = 1.0
         elif self.direction_impulse is not None and self.direction_soft > 0.0:  # slows as the evidence grows
@@ -363,6 +374,8 @@ class ImpedanceController(TrackingController):
             self._wary = max(self._wary, _smooth((opposing - p0) / (self.direction_impulse - p0)))
         if self.contact == FREE:
             e_on = self.direction_deviation if self.suspect else self.contact_deviation
+            if self._after_release and not self.suspect:
+                e_on = AFTER_RELEASE_FACTOR * self.contact_deviation  # a load's sag while it is learnt
             if dev > e_on:
                 if self._dwell_t0 != self._dwell_t0:
                     self._dwell_t0 = t
@@ -384,6 +397,7 @@ class ImpedanceController(TrackingController):
                     self._dwell_t0 = t
                 if t - self._dwell_t0 >= self.release_time:
                     self.contact = FREE
+                    self._after_release, self._moved_since_release = True, 0.0
                     self._dwell_t0 = math.nan
                     self._set_alpha_target(t, 0.0)
                     if self.time_scale is not None:
@@ -401,15 +415,23 @@ class ImpedanceController(TrackingController):
             self.events.append((t, "adapting"))
 
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
-        adapt, k = self.adapt, self.k
+        adapt, k, rest_speed = self.adapt, self.k, self.rest_speed
         slow = max(self.alpha, self._wary)
         self.adapt = adapt and not self.frozen and slow < 1.0
         if self.adapt and slow > 0.0:
             self.k = k / (1.0 - slow)  # adapts less as the deviation grows and as it gives way
+        if self._after_release:
+            speed = math.sqrt(float(xd_d[0]) ** 2 + float(xd_d[1]) ** 2 + float(xd_d[2]) ** 2)
+            if speed >= rest_speed:
+                self._moved_since_release += self.dt
+            if self._moved_since_release >= self.resolve_time or self.contact != FREE:
+                self._after_release = False
+            elif not self.frozen:
+                self.rest_speed = 0.0  # learns while the replay ramps up from rest (see _init_contact)
         try:
             tau = super().step(reading, x_d, xd_d, xdd_d)  # the adaptive law (estimate frozen in contact)
         finally:
-            self.adapt, self.k = adapt, k
+            self.adapt, self.k, self.rest_speed = adapt, k, rest_speed
         if self.alpha > 0.0:
             if not impedance_step(self._q, self._x, self._v, self._J, self._Jd, x_d, xd_d, xdd_d, self._P,
                                   self.m_hat, self.K_c, self.B_c, self.friction_eps,
