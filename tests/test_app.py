@@ -171,6 +171,20 @@ def station(tmp_path_factory):
     st.close()
 
 
+def test_a_recording_stopped_while_the_robot_starts_is_stopped_not_failed(station):
+    # the page showed "record:running" while the device was still opening; a stop then ended
+    # the activity as failed, "no samples were recorded" (seen with the suite on 3 workers)
+    d = station.record("a")
+    assert station.activity.status in ("starting", "running")
+    assert station.stop()
+    assert station.activity.join(LONG)
+    a = station.activity
+    assert a.status in ("stopped", "done"), (a.status, a.message)
+    if a.status == "stopped":
+        assert a.message == d.error == "stopped before the recording began: nothing was recorded"
+    station.discard(d.id, "a")
+
+
 def _record(st, client="a", seconds=1.4):
     d = st.record(client)
     _wait(lambda: st.activity.reader is not None and st.activity.log.n > seconds * 1000, what="recording")

@@ -208,14 +208,16 @@ class RecordActivity(Activity):
         if dev.hand is not None:
             meta["scripted_hand"] = True
         recorder = DemonstrationRecorder(self.draft.demo_path, meta)
-        self.status = "waiting" if not self._start.is_set() else "running"
+        # "starting" while the device opens and homes (no sample yet), "running" from the first
+        # recorded cycle: a page never shows a recording that has not begun
+        self.status = "waiting" if not self._start.is_set() else "starting"
         st._changed()
         hand, sim = dev.hand, dev.sim
 
         def on_cycle(log, k: int) -> None:
             if self.log is not log:
                 self._attach(log)
-            if log.phase[k] == PHASE_RECORDING and self.status == "waiting":
+            if log.phase[k] == PHASE_RECORDING and self.status in ("waiting", "starting"):
                 self.status = "running"
                 st._changed()
             if hand is not None and log.phase[k] == PHASE_RECORDING and hand.t0 == float("inf"):
@@ -231,6 +233,13 @@ class RecordActivity(Activity):
                 self.draft.stop_reason = "stopped"
         except PlantError as exc:
             self._failed("recording", exc)
+        except InputError as exc:
+            if not (self.station._stopped_by_helper and str(exc).startswith("no samples were recorded")):
+                raise
+            # stopped while the robot was starting: nothing to keep, and nothing went wrong
+            self.status = "stopped"
+            self.message = "stopped before the recording began: nothing was recorded"
+            self.draft.stop_reason = "stopped"
         finally:
             with contextlib.suppress(Exception):
                 safe.close()
@@ -239,7 +248,8 @@ class RecordActivity(Activity):
                 self.draft.samples = int(demo.n_samples)
                 self.draft.duration = float(demo.duration)
             else:
-                self.draft.error = "no samples were recorded"
+                self.draft.error = ("stopped before the recording began: nothing was recorded"
+                                    if self.status == "stopped" else "no samples were recorded")
             st._changed()
 
 
@@ -475,7 +485,7 @@ class Station:
                 return False
             self._stopped_by_helper = True
             a.stop()
-            if a.status in ("running", "waiting") and a.kind != "play":
+            if a.status in ("starting", "running", "waiting") and a.kind != "play":
                 a.status = "stopping"
             self._changed()
             return True

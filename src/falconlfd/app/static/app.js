@@ -200,7 +200,8 @@ function applyState(st) {
   if (a && a.kind === "record" && ["done", "stopped", "failed"].includes(a.status)) {
     $("record-info").textContent = a.status === "failed" ? a.message : "Recorded. Check it below.";
   } else if (recording) {
-    $("record-info").textContent = a.status === "waiting" ? "Waiting for the grip button…" : "Recording…";
+    $("record-info").textContent = a.status === "waiting" ? "Waiting for the grip button…"
+      : a.status === "starting" ? "Starting the robot…" : "Recording…";
   }
   fillDrafts(st, a);
   $("retarget-box").hidden = !st.retarget;
