@@ -198,19 +198,30 @@ def test_a_full_disk_is_one_error_line_and_keeps_the_old_file(files, tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]  # no temporary file left
 
 
-@pytest.fixture
-def full_fs(tmp_path):
-    """A real small file system (a 64 KiB tmpfs), where root may mount one; filled by the test."""
+def _small_fs(tmp_path, size):
+    """A real small file system (a tmpfs of ``size``), where root may mount one."""
     import os
     import subprocess as sp
 
     full = tmp_path / "full"
     full.mkdir()
-    if os.geteuid() != 0 or sp.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)],
+    if os.geteuid() != 0 or sp.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(full)],
                                    capture_output=True).returncode != 0:
         pytest.skip("cannot mount a small tmpfs here")
     yield full
     sp.run(["umount", "-l", str(full)], check=False)  # lazy: a file still open does not keep it mounted
+
+
+@pytest.fixture
+def full_fs(tmp_path):
+    """64 KiB: too small for a library's database."""
+    yield from _small_fs(tmp_path, "64k")
+
+
+@pytest.fixture
+def small_fs(tmp_path):
+    """128 KiB: a library's database fits, a trajectory of some 260 kB does not."""
+    yield from _small_fs(tmp_path, "128k")
 
 
 def test_a_real_full_file_system(files, full_fs):
@@ -227,6 +238,20 @@ def test_a_real_full_file_system(files, full_fs):
 def test_a_library_on_a_full_file_system_is_not_called_damaged(files, full_fs, capsys):
     code, _, err = run(capsys, "tasks", full_fs / "lib", "add", "reach", files / "traj.h5")
     assert code == 2 and "the file system is full" in err and "damaged" not in err, err
+    assert not (full_fs / "lib").exists(), sorted(p.name for p in (full_fs / "lib").rglob("*"))
+
+
+def test_a_first_add_that_fails_on_a_full_disk_leaves_no_library(files, small_fs, capsys):
+    """The library itself fits, the task's files do not: the empty library made for them goes,
+    with the folders made for it; an existing library keeps its tasks."""
+    assert (files / "traj.h5").stat().st_size > 128 * 1024
+    code, _, err = run(capsys, "tasks", small_fs / "a" / "lib", "add", "reach", files / "traj.h5")
+    assert code == 2 and "Traceback" not in err and "No space left" in err, err
+    assert not any(small_fs.iterdir()), sorted(p.name for p in small_fs.rglob("*"))
+    (small_fs / "mine").mkdir()  # a folder the user made stays
+    code, _, err = run(capsys, "tasks", small_fs / "mine", "add", "reach", files / "traj.h5")
+    assert code == 2 and [p.name for p in small_fs.iterdir()] == ["mine"]
+    assert not any((small_fs / "mine").iterdir())
 
 
 @pytest.mark.parametrize("error, said", [("KeyboardInterrupt: ", "interrupted (Ctrl-C)"),

@@ -197,3 +197,25 @@ def test_play_session_loads_the_installed_profile(mismatched, tmp_path):
         assert s.settings()["model"] == "profile of sim test"
     finally:
         target.unlink()
+
+
+def test_cli_identify_install_refuses_before_the_device_opens(tmp_path, capsys, monkeypatch):
+    """An existing installed profile is refused before the device opens (a USB Falcon would
+    have loaded its firmware and asked to move first), and -o is not written."""
+    import falconlfd.cli._device as dev
+
+    opened = []
+    real_open = dev._open_device
+    monkeypatch.setattr(dev, "_open_device", lambda *a, **k: opened.append(a) or real_open(*a, **k))
+    target = profile_path_for("emulated")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text("{}")
+    out = tmp_path / "new.profile.json"
+    assert main(["identify", "--device", "emulated", "--duration", "5", "-o", str(out), "--install"]) == 2
+    err = capsys.readouterr().err
+    assert "--install" in err and "already exists" in err and "--force" in err
+    assert opened == [] and not out.exists() and target.read_text() == "{}"
+    # -o naming the installed profile itself is refused as two outputs in one file
+    assert main(["identify", "--device", "emulated", "--duration", "5", "-o", str(target), "--install",
+                 "--force"]) == 2
+    assert "name the same file" in capsys.readouterr().err and opened == []

@@ -321,6 +321,22 @@ def check_task(name: str, trajectory, *, demonstration=None, toy_name: str | Non
     return CheckedTask(name, src, traj, demo_src, embedded, toy_name, toy_grams, segs)
 
 
+def _remove_made(made: list[pathlib.Path], path: pathlib.Path) -> None:
+    """Remove what a failed creation of the library at ``path`` made: its files, then its
+    folders while they are empty (``made`` lists both; a folder is never emptied)."""
+    for p in made:
+        if not p.is_dir():
+            with contextlib.suppress(OSError):
+                p.unlink()
+    folders = sorted((p for p in made if p.is_dir()), key=lambda p: p.name != FILES_DIR)  # files/ first
+    up = [path, *path.parents]
+    for p in folders:  # the files folder, then the library folder and those made above it
+        chain = [p] if p not in up else up[:up.index(p) + 1]
+        for d in ([p] if p.name == FILES_DIR else chain):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+
+
 class TaskLibrary:
     """A task library folder (see the module docstring). A context manager.
 
@@ -348,6 +364,7 @@ class TaskLibrary:
         if self.path.exists() and not self.path.is_dir():
             raise LibraryError(f"{self.path}: is a file, not a task library folder")
         db_path = self.path / DB_NAME
+        made: list[pathlib.Path] = []  # what a creation made, removed again if it fails
         if not db_path.exists():
             if not create:
                 if self.path.is_dir() and any(self.path.iterdir()):
@@ -358,9 +375,42 @@ class TaskLibrary:
             if self.path.is_dir() and any(p.name not in (FILES_DIR,) for p in self.path.iterdir()):
                 raise LibraryError(f"{self.path}: folder is not empty and holds no library; "
                                    "choose a new or empty folder")
-            self.path.mkdir(parents=True, exist_ok=True)
-        (self.path / FILES_DIR).mkdir(exist_ok=True)
-        self._db = self._connect(db_path)
+            missing = self.path
+            while not missing.parent.exists() and missing.parent != missing:
+                missing = missing.parent
+            if not self.path.exists():
+                made.append(missing)
+            made += [db_path.with_name(db_path.name + sfx) for sfx in ("", "-wal", "-shm")]
+        try:
+            if made:
+                self.path.mkdir(parents=True, exist_ok=True)
+            if not (self.path / FILES_DIR).exists():
+                made.append(self.path / FILES_DIR)
+            (self.path / FILES_DIR).mkdir(exist_ok=True)
+            self._db = self._connect(db_path)
+        except BaseException:
+            if made:  # a library that could not be made leaves nothing behind (a full disk, a signal)
+                _remove_made(made, self.path)
+            raise
+        self._made = made  # empty unless this call created the library
+
+    def discard_if_new(self) -> bool:
+        """Close, and remove the library again if this object created it and it holds no task
+        (a first ``add`` or ``import`` that failed: a full disk, a bad file, a signal); True if
+        it was removed. An existing library, or one holding a task, is only closed."""
+        made = getattr(self, "_made", [])
+        if not made or self._db is None:
+            self.close()
+            return False
+        n = self._db.execute("SELECT count(*) FROM tasks").fetchone()[0]
+        self.close()
+        if n:
+            return False
+        files = self.path / FILES_DIR
+        if files in made and files.is_dir():
+            shutil.rmtree(files, ignore_errors=True)  # made by this call: at most a partial copy
+        _remove_made(made, self.path)
+        return True
 
     # ---- connection and schema ------------------------------------------------------
     def _connect(self, db_path: pathlib.Path) -> sqlite3.Connection:

@@ -221,6 +221,49 @@ def _load(path: pathlib.Path) -> dict | None:
         return None  # missing or torn: recompute
 
 
+def _ignoring_sigint(start):
+    """``start()`` with SIGINT ignored (in the main thread). Starting the local cluster so, the
+    worker processes it spawns inherit that: a Ctrl-C at the terminal goes to the whole process
+    group, and workers that took it died mid-case with a page of tracebacks; now only this
+    process takes it and shuts the cluster down. (One in the second or two the cluster takes to
+    start is not seen: press it again.)"""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return start()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return start()
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _quiet_worker_logs() -> None:
+    """Run on each worker of the local cluster: a case still running when the study ends or is
+    interrupted is cancelled as the cluster closes, which each worker logged as a warning with
+    the task's coroutine; that is expected, so those workers log errors only there."""
+    import logging
+
+    logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+
+
+def _shut_down(client, cluster) -> None:
+    """Close the client and the cluster, without the scheduler's and nannies' shutdown chatter
+    (a worker still in a case when the study ends or is interrupted is killed: expected)."""
+    import logging
+
+    log = logging.getLogger("distributed")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        # a second Ctrl-C while the workers end (a case in compiled code takes up to the
+        # nannies' 4 s) would leave the cluster half closed with a traceback: not taken here
+        _ignoring_sigint(lambda: (client.close(), cluster.close(timeout=20) if cluster is not None else None))
+    finally:
+        log.setLevel(level)
+
+
 def run_study(grid: StudyGrid, out: str | pathlib.Path, *, scheduler: str | None = None,
               workers: int | None = None, progress: Callable[[int, int], None] | None = None,
               plots: bool = True) -> dict[str, Any]:
@@ -256,8 +299,10 @@ def run_study(grid: StudyGrid, out: str | pathlib.Path, *, scheduler: str | None
         cluster = None
         if scheduler is None:
             n = workers or max(os.cpu_count() or 1, 1)
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            cluster = _ignoring_sigint(lambda: LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                            dashboard_address=None))
             client = Client(cluster)
+            client.run(_quiet_worker_logs)
         else:
             client = Client(scheduler)
         try:
@@ -287,9 +332,7 @@ def run_study(grid: StudyGrid, out: str | pathlib.Path, *, scheduler: str | None
                 if progress:
                     progress(done, total)
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            _shut_down(client, cluster)
     summary = summarize([results[c.key] for c in cases], out)
     if plots:
         _plots([results[c.key] for c in cases], out)

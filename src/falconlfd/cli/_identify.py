@@ -70,6 +70,10 @@ def identify(
     if output.suffix.lower() != ".json":  # replay, experiment and sessions read a profile as JSON
         raise InputError(f"-o {output}: a device profile is a JSON file; give a name ending in .json "
                          "(e.g. falcon.profile.json)")
+    if install and (kind != "usb" or serial):  # the key is known before the device opens: refuse early
+        early = profile_path_for(serial if kind == "usb" else kind)
+        early.parent.mkdir(parents=True, exist_ok=True)
+        check_outputs([("-o", output), ("--install", early)], force=force)
     if kind == "sim":
         plant = FalconSimulator(SimConfig(mismatch=mismatch), seed=seed)
     else:
@@ -84,8 +88,12 @@ def identify(
     key = serial_found or kind
     if install:
         installed = profile_path_for(key)
-        installed.parent.mkdir(parents=True, exist_ok=True)
-        check_outputs([("--install", installed)], force=force)
+        try:  # a USB Falcon's serial is known only now: close it before refusing
+            installed.parent.mkdir(parents=True, exist_ok=True)
+            check_outputs([("-o", output), ("--install", installed)], force=force)
+        except BaseException:
+            plant.close()
+            raise
     from ..identification import ExcitationSpec
 
     spec = ExcitationSpec(duration=duration)

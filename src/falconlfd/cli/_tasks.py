@@ -73,8 +73,12 @@ def add(ctx: typer.Context,
         check_task(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams,
                    segments=segs)
     lib = _lib(ctx, create=True)
-    t = lib.add(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams, notes=notes,
-                segments=segs, author=author)
+    try:
+        t = lib.add(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams,
+                    notes=notes, segments=segs, author=author)
+    except BaseException:
+        lib.discard_if_new()  # a first add that failed (a full disk, Ctrl-C) leaves no empty library
+        raise
     typer.echo(f"added {_describe(t)}")
     if t.toy_grams:
         _warn_above_payload_range(t)
@@ -201,5 +205,10 @@ def import_(ctx: typer.Context,
 
     if not (ctx.obj["lib"] / DB_NAME).exists():  # a new library: none made for a typo or a foreign file
         check_taskset(taskset)
-    added = _lib(ctx, create=True).import_set(taskset, replace=replace)
+    lib = _lib(ctx, create=True)
+    try:
+        added = lib.import_set(taskset, replace=replace)
+    except BaseException:
+        lib.discard_if_new()  # a first import that failed leaves no empty library
+        raise
     typer.echo(f"imported {len(added)} task(s): {', '.join(t.name for t in added)}")
