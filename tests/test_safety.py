@@ -462,3 +462,49 @@ def test_a_delayed_heartbeat_does_not_read_as_a_late_loop():
     safe._clock = clock_while_the_loop_ran
     safe._heartbeat_check(0.005)
     assert safe.latched is None
+
+
+class _Stalling:
+    """A plant whose loop stalls: at the given cycles the device runs ``periods`` periods on
+    the held torque before its reading comes back (as a real Falcon does while the host is
+    late), and the reading's time stamp says so."""
+
+    def __init__(self, plant, at, periods):
+        self.plant, self.at, self.periods, self.n = plant, set(at), periods, 0
+
+    def __getattr__(self, name):
+        return getattr(self.plant, name)
+
+    def reset(self, **kw):
+        self.n = 0
+        return self.plant.reset(**kw)
+
+    def step(self, tau, leds=0):
+        self.n += 1
+        for _ in range(self.periods - 1 if self.n in self.at else 0):
+            self.plant.step(tau, leds)
+        return self.plant.step(tau, leds)
+
+
+def test_speed_is_read_over_the_readings_time_so_a_late_cycle_is_no_false_stop():
+    """A late cycle's reading shows the grip moved for the whole gap: over the nominal period
+    that read as several times the speed (a 20 ms stall on this 0.1 m/s reach as 0.19 m/s
+    against a 0.15 m/s limit: a false stop on a loaded machine). A real fast motion still trips."""
+    from falconlfd.sim import FalconSimulator
+
+    traj = line(HOME, (0.0, 0.0, 0.11 + 0.055), T=1.0)
+    peak = float(np.max(np.linalg.norm(traj.xd, axis=1)))
+    assert 0.09 < peak < 0.11
+    mid = int(np.argmax(np.linalg.norm(traj.xd, axis=1)))
+    limits = SafetyLimits(speed=1.5 * peak, workspace_margin=None)
+    stalls = [mid - 40, mid, mid + 40]
+    plant = _Stalling(FalconSimulator(seed=0, start=HOME), stalls, 20)
+    log = run_replay(plant, make_controller("adaptive"), traj, safety=limits, approach=0)
+    assert log.meta["stop_reason"] in ("completed", "end"), log.meta
+    gaps = np.diff(log.plant_t[:log.n])
+    assert np.sum(gaps > 0.015) == 3  # the stalls happened, the grip kept moving through them
+    # the same trajectory twice as fast trips the same limit
+    with pytest.raises(SafetyStop, match="moves at") as exc:
+        run_replay(FalconSimulator(seed=0, start=HOME), make_controller("adaptive"),
+                   line(HOME, (0.0, 0.0, 0.11 + 0.055), T=0.5), safety=limits, approach=0)
+    assert exc.value.trigger == "speed"

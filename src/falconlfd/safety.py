@@ -108,7 +108,9 @@ class SafetyLimits:
         The grip must stay inside :data:`~falconlfd.kinematics.WORKSPACE_BOX` shrunk by this
         margin (m); None switches the wall off.
     speed : float or None
-        Largest speed of the grip (m/s), from the filtered difference of positions.
+        Largest speed of the grip (m/s), from the filtered difference of positions over the
+        readings' time stamps (not the nominal period: after a late cycle the grip has moved
+        for the whole gap).
     speed_filter : float
         Time constant (s) of the first-order filter on the finite-difference velocity (one
         encoder tick per period alone reads as about 0.04 m/s).
@@ -244,7 +246,7 @@ class SafePlant(PlantBase):
         self.speed = 0.0
         lo = self.limits.workspace_margin
         self._box = None if lo is None else tuple((a + lo, b - lo) for a, b in WORKSPACE_BOX)
-        self._alpha = self.dt / (self.limits.speed_filter + self.dt)
+        self._t_read = math.nan  # time stamp of the last reading whose position was taken
         self._lock = threading.RLock()
         self._running = False
         self._closed = False
@@ -426,12 +428,20 @@ class SafePlant(PlantBase):
                               "(axis {} outside [{:.4f}, {:.4f}] m)".format(p[0], p[1], p[2], "xyz"[axis],
                                                                            lo, hi))
         if lim.speed is not None and not first and np.isfinite(self.position[0]):
-            a = self._alpha
+            # first-order low-pass of the velocity over the readings' own time stamps: after a
+            # late cycle the grip has moved for the whole gap, and dividing by the nominal period
+            # read a 4 ms stall at 60 mm/s as 0.3 m/s (a false stop on a loaded machine)
+            gap = r.t - self._t_read
+            if not gap >= 0.0:  # no usable stamp (nan) or out of order: the nominal period
+                gap = self.dt if not math.isfinite(gap) else 0.0
+            den = lim.speed_filter + gap
+            if den <= 0.0:
+                den = self.dt
             vf = self._v_f
-            vf *= 1.0 - a
-            vf += (a / self.dt) * (p - self.position)
+            vf += ((p - self.position) - vf * gap) / den
             self.speed = float(math.sqrt(vf[0] * vf[0] + vf[1] * vf[1] + vf[2] * vf[2]))
             if self.speed > lim.speed:
                 self.position[:] = p
                 self.trip("speed", f"the grip moves at {self.speed:.3f} m/s (limit {lim.speed:.3f} m/s)")
         self.position[:] = p
+        self._t_read = float(r.t)
