@@ -16,7 +16,9 @@ Prints (simulator, the paper's trajectory fitted from a scripted demonstration, 
 4. with ``--sweep``: the wall at 35, 50 and 65 % of the path, 1000, 2000 and 5000 N/m: the
    largest estimate change from the touch to the release, the time to pause, peak force.
 
-Usage: python benchmarks/study_impedance.py [--mujoco] [--sweep]   (MuJoCo plant if installed)
+Usage: python benchmarks/study_impedance.py [--mujoco] [--sweep] [--direction-source momentum]
+(MuJoCo plant if installed; ``--direction-source momentum``: the direction test on the loop's
+momentum alone, as before the disturbance observer, for comparison)
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from falconlfd.obstacles import HandWall, HeldPoint, Wall
 from falconlfd.sim import FalconSimulator, PayloadSchedule
 from falconlfd.timescale import TimeScale
 
+#: Options of the impedance mode for every run (``--direction-source`` sets one).
+IMP_OPTS: dict = {}
 HOLD_S = 1.5  # the wall is taken away this long after the first touch (the hand lets go)
 M_TRUE = 486.0 + 400.0  # the effector and the 40 g toy (mass units)
 
@@ -48,7 +52,7 @@ def _plant(kind, traj, payload, wall=None):
 
 def _controller(traj, opts, impedance, ts, imp_opts=None):
     if impedance:
-        return ImpedanceController.for_task(traj, time_scale=ts, **opts, **(imp_opts or {}))
+        return ImpedanceController.for_task(traj, time_scale=ts, **opts, **{**IMP_OPTS, **(imp_opts or {})})
     return make_controller("adaptive", **opts)
 
 
@@ -58,13 +62,25 @@ def free(kind, traj, opts, imp_opts=None, grams=40.0, laws=("adaptive", "impedan
         payload = PayloadSchedule.toy(grams, 1.5, 5.0)
         ts = TimeScale()
         ctl = _controller(traj, opts, name == "impedance", ts, imp_opts)
+        peak = {"observer": 0.0, "momentum": 0.0}  # the direction statistic's largest value, by source
+
+        def watch(lg, k, ctl=ctl, peak=peak):
+            if getattr(ctl, "direction_impulse", None) is None:
+                return
+            if ctl._observed:
+                peak["observer"] = max(peak["observer"],
+                                       ctl.opposing_impulse * ctl.direction_force / ctl.direction_impulse)
+            else:
+                peak["momentum"] = max(peak["momentum"], ctl.opposing_impulse)
+
         log = run_replay(_plant(kind, traj, payload), ctl, traj, settle=0.5, approach=0,
-                         time_scale=ts if name == "impedance" else None)
+                         time_scale=ts if name == "impedance" else None, on_cycle=watch)
         rows = log.rows(1)
         e = np.linalg.norm(log.truth_x[rows] - log.x_d[rows], axis=1)
         out[name] = {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(e.max()),
                      "contacts": sum(1 for _, ev in getattr(ctl, "events", []) if ev == "contact"),
-                     "suspicions": getattr(ctl, "suspicions", 0)}
+                     "suspicions": getattr(ctl, "suspicions", 0), "peak_observer_N": peak["observer"],
+                     "peak_momentum_Ns": peak["momentum"]}
     return out
 
 
@@ -144,6 +160,8 @@ def blocked(kind, traj, opts, impedance=True, imp_opts=None, obstacle=None):
 
 def main(argv):
     kind = "mujoco" if "--mujoco" in argv else "sim"
+    if "--direction-source" in argv:
+        IMP_OPTS["direction_source"] = argv[argv.index("--direction-source") + 1]
     scenario = Scenario()
     _, _, traj = _demonstrate(scenario)
     opts = scenario.controller_options("adaptive")
@@ -159,11 +177,13 @@ def main(argv):
                    f"{r['rms'] / f['adaptive']['rms']:.3f}")
     con.print(t1)
     t3 = Table(title=f"toy steps, {kind}, impedance mode (on at 1.5 s, off at 5 s)")
-    for c in ("toy g", "false contacts", "suspicions", "max error mm"):
+    for c in ("toy g", "false contacts", "suspicions", "max error mm", "peak statistic: observer N",
+              "momentum mN s"):
         t3.add_column(c, justify="right")
     for grams in (40.0, 60.0, 80.0):
         r = free(kind, traj, opts, grams=grams, laws=("impedance",))["impedance"]
-        t3.add_row(f"{grams:.0f}", str(r["contacts"]), str(r["suspicions"]), f"{r['max'] * 1e3:.3f}")
+        t3.add_row(f"{grams:.0f}", str(r["contacts"]), str(r["suspicions"]), f"{r['max'] * 1e3:.3f}",
+                   f"{r['peak_observer_N']:.4f}", f"{1e3 * r['peak_momentum_Ns']:.2f}")
     con.print(t3)
     t2 = Table(title=f"blocked mid-replay, {kind}: a wall across the path at its middle (2000 N/m), away "
                      f"{HOLD_S} s after the touch, or a hand holding the grip there (300 N/m, {HOLD_S} s); "

@@ -319,3 +319,57 @@ def test_cli_replay_a_bad_wall_names_the_option(tmp_path, capsys, reach, wall, m
     err = capsys.readouterr().err
     assert code == 2 and f"--wall {wall!r}: " in err and message in err, err
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_the_disturbance_observer_sees_a_known_push():
+    """The observer's force (the model's residual, from the torque and the encoders) moved by a
+    known constant push by that push, during the reach (run with and without it)."""
+    traj = minimum_jerk_trajectory(np.array([-0.03, -0.02, 0.11]), np.array([0.03, 0.02, 0.12]), 2.0)
+    push = np.array([0.15, 0.0, -0.1])  # N on the effector
+    seen = []
+    for F in (np.zeros(3), push):
+        ts = TimeScale()
+        # the observer runs, its test cannot act (thresholds out of reach): the same law both times
+        ctl = ImpedanceController.for_task(traj, time_scale=ts, direction_impulse=1e3, direction_force=1e9)
+        f_hat = []
+        sim = FalconSimulator(start=traj.start, f_ext=lambda t, x, v, F=F: -F / 1e-4)
+        log = run_replay(sim, ctl, traj, settle=0.3, time_scale=ts,
+                         on_cycle=lambda lg, k, ctl=ctl, f_hat=f_hat: f_hat.append(ctl._fh * 1e-4))
+        t = log.plant_t[:log.n]
+        mid = (t > 0.3 + 0.7) & (t < 0.3 + 1.3)  # the middle of the reach, joints clear of reversal
+        seen.append(np.array(f_hat)[mid].mean(axis=0))
+        assert ctl.events == [] and ctl.suspicions == 0
+    np.testing.assert_allclose(seen[1] - seen[0], push, atol=0.02)
+
+
+def test_a_hand_holding_the_grip_on_a_steep_reach_barely_moves_the_estimate():
+    """The demo's reach (17.6 degrees off vertical, 40 g toy on): a hand holds the grip at the
+    middle (300 N/m, a pull that builds slowly). The observer's force turns against the path
+    before the deviation is large, so the estimate moves less than 10 % before the contact is
+    declared; the momentum statistic alone let it move some 30 % (docs/control.md)."""
+    from falconlfd.experiment import Scenario, _demonstrate
+
+    scenario = Scenario()
+    _, _, traj = _demonstrate(scenario)
+    opts = scenario.controller_options("adaptive")
+    k = traj.n_samples // 2
+    t_mid = float(traj.t[k] - traj.t[0])
+    rises = {}
+    for source in ("observer", "momentum"):
+        hand = HeldPoint(point=tuple(traj.x[k]), stiffness=300.0, damping=3.0, t_on=t_mid, t_off=t_mid + 1.5)
+        ts = TimeScale()
+        ctl = ImpedanceController.for_task(traj, time_scale=ts, direction_source=source, **opts)
+        sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 1.5, None), seed=0, start=traj.start,
+                              f_ext=hand)
+        log = run_replay(sim, ctl, traj, settle=0.5, approach=0, time_scale=ts,
+                         max_duration=traj.duration + 10.0)
+        t = log.plant_t[:log.n]
+        m = log.m_hat[:log.n]
+        touch = hand.t_on
+        m_before = float(np.mean(m[(t >= touch - 0.3) & (t < touch)]))
+        t_contact = next(te for te, e in ctl.events if e == "contact")
+        pre = (t >= touch) & (t < t_contact + 0.001)
+        rises[source] = float(np.max(np.abs(m[pre] - m_before)) / m_before)
+        assert log.meta["stop_reason"] == "completed"
+    assert rises["observer"] < 0.1
+    assert rises["momentum"] > 0.1  # the case the observer was added for

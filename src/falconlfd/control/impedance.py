@@ -27,21 +27,38 @@ it counts the readings' own times):
   over ``pause_time``, so the spring stops winding up. :math:`e_{on}` is ``contact_deviation``
   (2 mm), or ``direction_deviation`` (1 mm) while the direction test suspects an obstacle.
 * **the direction test** (``direction_impulse``): a toy only adds weight, a force along
-  gravity (-y); a blocking obstacle pushes against the motion. Free, the closed loop is
-  :math:`\hat M_x \dot s + (S_x + K_d) s = f` with :math:`f` every force the model does not
-  predict (a toy's weight, an obstacle's push) and :math:`S_x + K_d` small beside
-  :math:`\hat M_x\Lambda`, so the loop's momentum :math:`p = \hat M_x s` is the impulse of
-  :math:`f` (a generalized-momentum observer with the model's own mass matrix; the integral of
-  :math:`(S_x + K_d)s` is left out). The statistic is the momentum gained over
-  ``direction_window`` (40 ms) that is horizontal (not along gravity) and opposes the
-  horizontal direction of the path,
-  :math:`-(\Delta p_x t_x + \Delta p_z t_z)/\lVert(t_x, t_z)\rVert`, :math:`t = \dot x_d`
-  (0 when the reference rests or the path is within 6 degrees of vertical: then there is no
-  horizontal motion to oppose and a wall across the path pushes along gravity like a toy).
-  Above ``direction_impulse`` (9 mN s) the grip is *suspected* blocked: the estimate freezes
-  at once and contact is declared at ``direction_deviation``; the suspicion lapses after
-  ``suspect_time`` (0.1 s) if no contact follows. Between ``(1 - direction_soft)`` times the
-  threshold and the threshold the adaptation is slowed by a smoothstep of the statistic.
+  gravity (-y); a blocking obstacle pushes against the motion. By default
+  (``direction_source="observer"``) it reads a **model-based disturbance observer**
+  (:func:`disturbance_step`): states :math:`\hat x, \hat v` and :math:`\hat f`, driven by the
+  commanded torque through the model, :math:`\hat M_x(m_0) \dot{\hat v} = J^T(\tau - c_m b(q) -
+  c_I \dot J \hat v - c_d J \hat v - c_s \tanh(J\dot x_d/\varepsilon_o)) - m_0 g + \hat f`
+  (:math:`m_0` the effector without toy), and corrected by the measured position with a triple
+  pole at :math:`-\omega_o` (``observer_bandwidth``, 60 rad/s), so :math:`\hat f` is the force
+  the model does not predict (a toy's weight :math:`-\Delta m\, g\, e_y`, an obstacle's push),
+  without an acceleration and without the velocity estimate (the law's own 19 Hz ripple, which
+  the velocity estimate misses, is predicted from the torque). The statistic is the change of
+  :math:`\hat f` from a slow baseline (``baseline_time`` 0.2 s, followed only while free and
+  :math:`\lVert e\rVert \le` ``calm_deviation``) that is horizontal and opposes the path's
+  horizontal direction, in newtons, counted only when that change points against the path
+  (component along :math:`-\dot x_d` at least ``direction_cos`` of its size; a toy taken off
+  pushes up). It is scaled to the momentum units, ``f_opp * direction_impulse /
+  direction_force`` (``direction_force`` 0.02 N), so the thresholds and weights below are
+  shared. While a joint's desired rate is below ``observer_friction_gate`` (0.05 rad/s) its
+  friction's sign is unknown (the grip's ripple makes it stick and slip) and the test falls
+  back to the loop's momentum :math:`p = \hat M_x s` gained over ``direction_window`` (40 ms)
+  (``direction_source="momentum"``: always): free, the closed loop is
+  :math:`\hat M_x \dot s + (S_x + K_d) s = f`, so that momentum is the impulse of :math:`f` less
+  the integral of :math:`(S_x + K_d)s`, the same horizontal and opposing component,
+  :math:`-(\Delta p_x t_x + \Delta p_z t_z)/\lVert(t_x, t_z)\rVert`, :math:`t = \dot x_d`.
+  Either is 0 when the reference rests or the path is within 6 degrees of vertical (then
+  there is no horizontal motion to oppose and a wall across the path pushes along gravity like
+  a toy). Above ``direction_impulse`` (9 mN s, or 0.02 N from the observer) the grip is
+  *suspected* blocked: the estimate freezes at once and contact is declared at
+  ``direction_deviation``, or at once (after ``detect_time``) when the observer's statistic
+  reaches ``direction_contact`` (2.5) times the threshold: a soft pull (a hand) builds force long
+  before it builds deviation. The suspicion lapses after ``suspect_time`` (0.1 s) if no contact
+  follows. Between ``(1 - direction_soft)`` times the threshold and the threshold the
+  adaptation is slowed by a smoothstep of the statistic.
 * **giving way before contact is declared** (``soften``): while free,
   :math:`\alpha \ge \beta((\lVert e\rVert - e_{on}/2)/(e_{on}/2))` (cubic smoothstep,
   0 below :math:`e_{on}/2` = 1 mm, which free tracking with a toy barely reaches): the law
@@ -61,8 +78,9 @@ crosses it after :math:`e_{on}/v` (1 mm, half that, when the direction test susp
 The mass adapts 3 times as fast as at the paper's rate (``mass_gain_factor=3``, the
 tracking-error update alone: the composite term stays off, ``composite_time=0``): measured, 4
 let the estimate rise up to 32-44 % before detection against a soft wall early in the reach,
-3 up to 18-36 %, for free tracking 1.14-1.17 times the RMS error of the plain law at 4 x
-(0.88-0.97 times that of the composite law on main; docs/control.md).
+3 up to 18-36 % (both with the momentum direction test), for free tracking 1.14-1.17 times the
+RMS error of the plain law at 4 x (0.89-0.97 times that of the composite law on main;
+docs/control.md).
 
 Stiffness and damping from the task (:meth:`ImpedanceController.for_task`). Free, the
 adaptive law is stiff (its feed-forward :math:`S_x \dot x_r` with :math:`\dot x_r = \dot
@@ -99,7 +117,7 @@ from ..plant import Reading
 from ..units import NEWTON_METRES_PER_COUNT
 from .controllers import ControllerError, TrackingController
 
-__all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "CONTACT", "FREE"]
+__all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "disturbance_step", "CONTACT", "FREE"]
 
 #: After a release, until the reference has moved for ``resolve_time``, contact by size
 #: needs this many times ``contact_deviation`` (a toy put on during the contact sags the
@@ -154,6 +172,46 @@ def loop_momentum(J, s, c_I, m_hat, p):
         p[i] = c_I * (J[0, i] * js0 + J[1, i] * js1 + J[2, i] * js2) + m_hat * s[i]
 
 
+@K.jit
+def disturbance_step(q, x, J, xd_d, tau, P, m0, h, w, eps, xh, vh, fh, Jd):
+    """One step of the model-based disturbance observer (module docstring), in place.
+
+    States ``xh``, ``vh`` (the effector's position and velocity) and ``fh`` (the force the model
+    does not predict, counts/m) driven by the torque ``tau`` about to act over ``h`` and corrected
+    by the measured position ``x``: gains ``3w, 3w^2, w^3`` (a triple pole at ``-w``). The known
+    forces are the model's at ``x`` and ``vh`` with the effector's mass ``m0`` (no toy) and the
+    friction along the desired joint rate (``tanh(J xd_d / eps)``). False if the pose is singular.
+    """
+    c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
+    K.jdot(x[0], x[1], x[2], vh[0], vh[1], vh[2], J, Jd)
+    tj = np.empty(3)
+    for i in range(3):
+        wv = J[i, 0] * vh[0] + J[i, 1] * vh[1] + J[i, 2] * vh[2]
+        wd = J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]
+        jdv = Jd[i, 0] * vh[0] + Jd[i, 1] * vh[1] + Jd[i, 2] * vh[2]
+        tj[i] = (tau[i] - c_m * P[K.P_SINPHI + i] * math.sin(q[i] + P[K.P_VARPHI]) - c_I * jdv - c_d * wv
+                 - c_s * math.tanh(wd / eps))
+    M = np.empty((3, 3))
+    F = np.empty(3)
+    ex = np.empty(3)
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = c_I * (J[0, i] * J[0, j] + J[1, i] * J[1, j] + J[2, i] * J[2, j])
+        M[i, i] += m0
+        F[i] = J[0, i] * tj[0] + J[1, i] * tj[1] + J[2, i] * tj[2] + fh[i]
+        ex[i] = x[i] - xh[i]
+    F[1] -= m0 * g
+    a = np.empty(3)
+    if not K.solve3(M, F[0], F[1], F[2], a):
+        return False
+    L1, L2, L3 = 3.0 * w, 3.0 * w * w, w * w * w
+    for i in range(3):
+        fh[i] += h * L3 * (M[i, 0] * ex[0] + M[i, 1] * ex[1] + M[i, 2] * ex[2])
+        xh[i] += h * vh[i] + h * L1 * ex[i]
+        vh[i] += h * (a[i] + L2 * ex[i])
+    return True
+
+
 def _smooth(u: float) -> float:
     u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
     return u * u * (3.0 - 2.0 * u)
@@ -202,6 +260,24 @@ class ImpedanceController(TrackingController):
         :math:`e_{on}` (m) while an obstacle is suspected.
     suspect_time : float
         Seconds a suspicion lasts without contact.
+    direction_source : {"observer", "momentum"}
+        What the direction test reads: the disturbance observer (the loop's momentum while a
+        joint's friction sign is unknown), or the momentum alone (module docstring).
+    observer_bandwidth : float
+        :math:`\\omega_o` (rad/s): the observer's triple pole.
+    direction_force : float
+        The observer's threshold (N), in place of ``direction_impulse``.
+    baseline_time : float
+        Time constant (s) of the observed force's baseline.
+    direction_cos : float
+        Share of the observed change that must point against the path.
+    observer_friction_eps : float
+        Joint rate (rad/s) of the tanh of the observer's friction (along the desired rate).
+    observer_friction_gate : float
+        Desired joint rate (rad/s) under which that joint's friction sign counts as unknown.
+    direction_contact : float or None
+        Multiple of the threshold at which the observer's statistic alone declares contact
+        (None: never; contact then needs the deviation).
     **options
         The adaptive law's options (:class:`~falconlfd.control.TrackingController`).
 
@@ -233,6 +309,10 @@ class ImpedanceController(TrackingController):
                  mass_gain_factor: float = 3.0, calm_deviation: float = 0.0003,
                  direction_impulse: float | None = 0.009, direction_window: float = 0.04,
                  direction_soft: float = 0.7, direction_deviation: float = 0.001, suspect_time: float = 0.1,
+                 direction_source: str = "observer", observer_bandwidth: float = 60.0,
+                 direction_force: float = 0.02, baseline_time: float = 0.2, direction_cos: float = 0.5,
+                 observer_friction_eps: float = 0.005, observer_friction_gate: float = 0.05,
+                 direction_contact: float | None = 2.5,
                  **options) -> None:
         super().__init__(params, mass_gain_factor=mass_gain_factor, **options)
         positive = (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
@@ -276,6 +356,34 @@ class ImpedanceController(TrackingController):
         self.direction_soft = float(direction_soft)
         self.direction_deviation = float(direction_deviation)
         self.suspect_time = float(suspect_time)
+        if direction_source not in ("observer", "momentum"):
+            raise InputError(f"direction_source must be 'observer' or 'momentum', got {direction_source!r}")
+        for name, val in (("observer_bandwidth", observer_bandwidth), ("direction_force", direction_force),
+                          ("baseline_time", baseline_time), ("observer_friction_eps", observer_friction_eps)):
+            if not (math.isfinite(val) and val > 0):
+                raise InputError(f"{name} must be a positive number, got {val!r}")
+        if not (math.isfinite(observer_friction_gate) and observer_friction_gate >= 0):
+            raise InputError("observer_friction_gate must be a non-negative number, got "
+                             f"{observer_friction_gate!r}")
+        if not (-1.0 <= direction_cos <= 1.0):
+            raise InputError(f"direction_cos must be in [-1, 1], got {direction_cos!r}")
+        self.direction_source = direction_source
+        self.observer_bandwidth = float(observer_bandwidth)
+        self.direction_force = float(direction_force)
+        self.baseline_time = float(baseline_time)
+        self.direction_cos = float(direction_cos)
+        self.observer_friction_eps = float(observer_friction_eps)
+        self.observer_friction_gate = float(observer_friction_gate)
+        if direction_contact is not None and not (math.isfinite(direction_contact)
+                                                  and direction_contact >= 1.0):
+            raise InputError(f"direction_contact must be a number >= 1 (or None), got {direction_contact!r}")
+        self.direction_contact = None if direction_contact is None else float(direction_contact)
+        self._observed = False  # whether the last direction statistic came from the observer
+        self._xh = np.zeros(3)
+        self._vh = np.zeros(3)
+        self._fh = np.zeros(3)
+        self._fb = np.zeros(3)
+        self._Jd_o = np.empty((3, 3))
         self._tau_c = np.empty(3)
         self._e_c = np.empty(3)
         self._p = np.empty(3)
@@ -328,6 +436,7 @@ class ImpedanceController(TrackingController):
         # down (wary), else its sag reads as a new contact and the replay never resumes
         self._after_release = False
         self._moved_since_release = 0.0
+        self._obs_primed = False
 
     def reset(self, reading: Reading) -> None:
         super().reset(reading)
@@ -354,6 +463,45 @@ class ImpedanceController(TrackingController):
             return 0.0
         return -((p[0] - p0x) * tx + (p[2] - p0z) * tz) / nh * NEWTON_METRES_PER_COUNT
 
+    def _observe(self, t: float, h: float, xd_d) -> float | None:
+        """Observer direction test (module docstring): the change of the observed force from its
+        baseline that is horizontal and opposes the path, in units of ``direction_force`` times
+        ``direction_impulse`` (so the thresholds and the soft weighting of the momentum test
+        apply unchanged); 0 unless the change points against the path (``direction_cos``) or
+        while the reference rests or runs near vertical; None while a joint's desired rate is
+        below ``observer_friction_gate`` (its friction's sign is unknown: the caller keeps the
+        momentum statistic then). ``h`` is the time to the next reading (the torque's hold)."""
+        if not self._obs_primed:
+            self._xh[:] = self._x
+            self._vh[:] = self._v
+            self._fh[:] = 0.0
+            self._fb[:] = 0.0
+            self._obs_primed = True
+        if not disturbance_step(self._q, self._x, self._J, xd_d, self.state.tau, self._P, self.params.m, h,
+                                self.observer_bandwidth, self.observer_friction_eps, self._xh, self._vh,
+                                self._fh, self._Jd_o):
+            raise ControllerError(f"singular Jacobian at t = {t:.3f} s, x = {self._x}")
+        df = (self._fh - self._fb) * NEWTON_METRES_PER_COUNT
+        wd = self._J @ xd_d
+        unsure = float(np.min(np.abs(wd))) < self.observer_friction_gate  # a joint near reversal
+        e = self.state.e
+        if unsure or (self.contact == FREE and not self.suspect and self.alpha == 0.0
+                      and float(e @ e) <= self.calm_deviation ** 2):
+            tau_b = self.dt if unsure else self.baseline_time  # unsure: it follows within a few steps
+            self._fb += (1.0 - math.exp(-h / tau_b)) * (self._fh - self._fb)
+        if unsure:
+            return None
+        tx, ty, tz = float(xd_d[0]), float(xd_d[1]), float(xd_d[2])
+        nh = math.sqrt(tx * tx + tz * tz)
+        speed = math.sqrt(nh * nh + ty * ty)
+        if speed < self.rest_speed or nh < 0.1 * speed:
+            return 0.0
+        along = -(df[0] * tx + df[1] * ty + df[2] * tz) / speed
+        if along < self.direction_cos * math.sqrt(float(df @ df)):
+            return 0.0
+        f_opp = -(df[0] * tx + df[2] * tz) / nh
+        return f_opp * self.direction_impulse / self.direction_force
+
     def _update_contact(self, t: float, dev: float, opposing: float = 0.0) -> None:
         if self.contact == FREE and dev <= self.calm_deviation and not self.suspect:
             self._gamma_calm = self.gamma_hat
@@ -376,7 +524,9 @@ class ImpedanceController(TrackingController):
             e_on = self.direction_deviation if self.suspect else self.contact_deviation
             if self._after_release and not self.suspect:
                 e_on = AFTER_RELEASE_FACTOR * self.contact_deviation  # a load's sag while it is learnt
-            if dev > e_on:
+            pushed = (self.suspect and self._observed and self.direction_contact is not None
+                      and opposing >= self.direction_contact * self.direction_impulse)
+            if dev > e_on or pushed:
                 if self._dwell_t0 != self._dwell_t0:
                     self._dwell_t0 = t
                 if t - self._dwell_t0 >= self.detect_time:
@@ -415,6 +565,9 @@ class ImpedanceController(TrackingController):
             self.events.append((t, "adapting"))
 
     def step(self, reading: Reading, x_d, xd_d, xdd_d) -> np.ndarray:
+        h = reading.t - self._t_prev  # the reading interval, as the adaptive law measures it
+        if not (0.0 < h < 5.0 * self.dt):
+            h = self.dt
         adapt, k, rest_speed = self.adapt, self.k, self.rest_speed
         slow = max(self.alpha, self._wary)
         self.adapt = adapt and not self.frozen and slow < 1.0
@@ -445,5 +598,10 @@ class ImpedanceController(TrackingController):
         if self.direction_impulse is not None:
             loop_momentum(self._J, self._s, self.params.c_I, self.m_hat, self._p)
             opposing = self._opposing_impulse(reading.t, self._p, xd_d)
+            self._observed = False
+            if self.direction_source == "observer":
+                o = self._observe(reading.t, h, xd_d)
+                if o is not None:
+                    opposing, self._observed = o, True
         self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), opposing)
         return self.state.tau
