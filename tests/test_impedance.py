@@ -373,3 +373,24 @@ def test_a_hand_holding_the_grip_on_a_steep_reach_barely_moves_the_estimate():
         assert log.meta["stop_reason"] == "completed"
     assert rises["observer"] < 0.1
     assert rises["momentum"] > 0.1  # the case the observer was added for
+
+
+def test_observer_statistic_reads_only_a_horizontal_push_against_the_path():
+    from falconlfd.control.impedance import observer_statistic
+
+    J = np.array([[10.0, 0.0, 5.0], [0.0, 10.0, 5.0], [5.0, 5.0, 10.0]])  # every joint moves on the path
+    path = np.array([0.03, 0.01, 0.0])  # m/s, moving right and a little up
+    e = np.zeros(3)
+
+    def read(df_newtons, xd=path, gate=0.05):
+        fb = np.zeros(3)
+        fh = np.asarray(df_newtons, dtype=float) / 1e-4  # counts/m
+        return observer_statistic(J, xd, fh, fb, e, False, 0.0, 0.001, 0.2, 0.001, 0.002, gate, 0.5, 1e-4)
+
+    assert read([0.0, -0.5, 0.0]) == (True, 0.0)  # a toy's weight: along gravity
+    assert read([0.0, 0.5, 0.0]) == (True, 0.0)  # a toy taken off: pushes up, not against the path
+    known, f = read([-0.1, -0.02, 0.0])  # against the path, mostly horizontal
+    assert known and f == pytest.approx(0.1)
+    assert read([-0.1, 0.3, 0.0]) == (True, 0.0)  # horizontal part, but the change points up
+    assert read([-0.1, 0.0, 0.0], xd=np.array([0.0, 0.03, 0.0]))[1] == 0.0  # vertical path
+    assert not read([-0.1, 0.0, 0.0], gate=0.5)[0]  # a joint's desired rate under the gate: unknown

@@ -117,7 +117,8 @@ from ..plant import Reading
 from ..units import NEWTON_METRES_PER_COUNT
 from .controllers import ControllerError, TrackingController
 
-__all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "disturbance_step", "CONTACT", "FREE"]
+__all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "disturbance_step", "observer_statistic",
+           "CONTACT", "FREE"]
 
 #: After a release, until the reference has moved for ``resolve_time``, contact by size
 #: needs this many times ``contact_deviation`` (a toy put on during the contact sags the
@@ -210,6 +211,40 @@ def disturbance_step(q, x, J, xd_d, tau, P, m0, h, w, eps, xh, vh, fh, Jd):
         xh[i] += h * vh[i] + h * L1 * ex[i]
         vh[i] += h * (a[i] + L2 * ex[i])
     return True
+
+
+@K.jit
+def observer_statistic(J, xd_d, fh, fb, e, follow, calm2, h, tau_b, dt, rest_speed, gate, cos_min,
+                       n_per_count):
+    """The observer's direction statistic (:meth:`ImpedanceController._observe`), in newtons.
+
+    Updates the baseline ``fb`` (towards ``fh`` with time constant ``tau_b`` when ``follow`` and
+    ``|e|^2 <= calm2``; within a step or two, ``dt``, while a joint is unsure). Returns
+    ``(known, value)``: ``known`` False while a joint's desired rate is below ``gate``.
+    """
+    df0 = (fh[0] - fb[0]) * n_per_count
+    df1 = (fh[1] - fb[1]) * n_per_count
+    df2 = (fh[2] - fb[2]) * n_per_count
+    unsure = False
+    for i in range(3):
+        if abs(J[i, 0] * xd_d[0] + J[i, 1] * xd_d[1] + J[i, 2] * xd_d[2]) < gate:
+            unsure = True
+    e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+    if unsure or (follow and e2 <= calm2):
+        a = 1.0 - math.exp(-h / (dt if unsure else tau_b))
+        for i in range(3):
+            fb[i] += a * (fh[i] - fb[i])
+    if unsure:
+        return False, 0.0
+    tx, ty, tz = xd_d[0], xd_d[1], xd_d[2]
+    nh = math.sqrt(tx * tx + tz * tz)
+    speed = math.sqrt(nh * nh + ty * ty)
+    if speed < rest_speed or nh < 0.1 * speed:
+        return True, 0.0
+    along = -(df0 * tx + df1 * ty + df2 * tz) / speed
+    if along < cos_min * math.sqrt(df0 * df0 + df1 * df1 + df2 * df2):
+        return True, 0.0
+    return True, -(df0 * tx + df2 * tz) / nh
 
 
 def _smooth(u: float) -> float:
@@ -481,25 +516,13 @@ class ImpedanceController(TrackingController):
                                 self.observer_bandwidth, self.observer_friction_eps, self._xh, self._vh,
                                 self._fh, self._Jd_o):
             raise ControllerError(f"singular Jacobian at t = {t:.3f} s, x = {self._x}")
-        df = (self._fh - self._fb) * NEWTON_METRES_PER_COUNT
-        wd = self._J @ xd_d
-        unsure = float(np.min(np.abs(wd))) < self.observer_friction_gate  # a joint near reversal
-        e = self.state.e
-        if unsure or (self.contact == FREE and not self.suspect and self.alpha == 0.0
-                      and float(e @ e) <= self.calm_deviation ** 2):
-            tau_b = self.dt if unsure else self.baseline_time  # unsure: it follows within a few steps
-            self._fb += (1.0 - math.exp(-h / tau_b)) * (self._fh - self._fb)
-        if unsure:
+        follow = self.contact == FREE and not self.suspect and self.alpha == 0.0
+        known, f_opp = observer_statistic(self._J, xd_d, self._fh, self._fb, self.state.e, follow,
+                                          self.calm_deviation ** 2, h, self.baseline_time, self.dt,
+                                          self.rest_speed, self.observer_friction_gate, self.direction_cos,
+                                          NEWTON_METRES_PER_COUNT)
+        if not known:
             return None
-        tx, ty, tz = float(xd_d[0]), float(xd_d[1]), float(xd_d[2])
-        nh = math.sqrt(tx * tx + tz * tz)
-        speed = math.sqrt(nh * nh + ty * ty)
-        if speed < self.rest_speed or nh < 0.1 * speed:
-            return 0.0
-        along = -(df[0] * tx + df[1] * ty + df[2] * tz) / speed
-        if along < self.direction_cos * math.sqrt(float(df @ df)):
-            return 0.0
-        f_opp = -(df[0] * tx + df[2] * tz) / nh
         return f_opp * self.direction_impulse / self.direction_force
 
     def _update_contact(self, t: float, dev: float, opposing: float = 0.0) -> None:
