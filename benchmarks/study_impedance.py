@@ -16,9 +16,12 @@ Prints (simulator, the paper's trajectory fitted from a scripted demonstration, 
 4. with ``--sweep``: the wall at 35, 50 and 65 % of the path, 1000, 2000 and 5000 N/m: the
    largest estimate change from the touch to the release, the time to pause, peak force.
 
-Usage: python benchmarks/study_impedance.py [--mujoco] [--sweep] [--direction-source momentum]
+Usage: python benchmarks/study_impedance.py [--mujoco] [--sweep] [--direction-source momentum] [--identified]
 (MuJoCo plant if installed; ``--direction-source momentum``: the direction test on the loop's
-momentum alone, as before the disturbance observer, for comparison)
+momentum alone, as before the disturbance observer, for comparison; ``--identified``: every
+controller, the plain law's and the impedance mode's with its observer, on the model identified
+on the same plant, ``identify(plant, duration=20.0, seed=0)``, as with a user's installed
+profile, instead of Table 1)
 """
 
 from __future__ import annotations
@@ -166,6 +169,17 @@ def main(argv):
     _, _, traj = _demonstrate(scenario)
     opts = scenario.controller_options("adaptive")
     con = Console(width=150)
+    if "--identified" in argv:
+        from falconlfd.identification import identify
+
+        if kind == "mujoco":
+            from falconlfd.mujoco_plant import MujocoFalcon
+
+            plant = MujocoFalcon()
+        else:
+            plant = FalconSimulator(seed=0)
+        opts["params"] = identify(plant, duration=20.0, seed=0).params
+        con.print(f"model identified on the {kind} plant (20 s, seed 0):", opts["params"])
     f = free(kind, traj, opts)
     t1 = Table(title=f"free tracking, {kind} (toy 40 g on at 1.5 s, off at 5 s), error of the true position")
     for c in ("law", "RMS mm", "max mm", "contacts detected", "suspicions", "RMS / plain"):

@@ -394,3 +394,38 @@ def test_observer_statistic_reads_only_a_horizontal_push_against_the_path():
     assert read([-0.1, 0.3, 0.0]) == (True, 0.0)  # horizontal part, but the change points up
     assert read([-0.1, 0.0, 0.0], xd=np.array([0.0, 0.03, 0.0]))[1] == 0.0  # vertical path
     assert not read([-0.1, 0.0, 0.0], gate=0.5)[0]  # a joint's desired rate under the gate: unknown
+
+
+def test_on_the_identified_model_an_early_stiff_wall_leaves_the_mujoco_estimate_within_10_percent():
+    """MuJoCo's arm is not Table 1's (identified: varphi 0.315 rad, not pi/6; m 519, not 486).
+    On Table 1 the observer misreads the push into a stiff wall early in the reach and the
+    estimate climbs 32 % before contact is declared (docs/control.md); on the model identified
+    on the plant, as with a user's installed profile, 8.3 % (an 8 s profile: 17.9 %)."""
+    pytest.importorskip("mujoco")
+    from falconlfd.experiment import Scenario, _demonstrate
+    from falconlfd.identification import identify
+    from falconlfd.mujoco_plant import MujocoFalcon
+    from falconlfd.obstacles import HandWall
+
+    params = identify(MujocoFalcon(), duration=20.0, seed=0).params  # the CLI's default profile
+    scenario = Scenario()
+    _, _, traj = _demonstrate(scenario)
+    k = int(traj.n_samples * 0.35)
+    d = traj.end - traj.start
+    wall = HandWall(Wall(point=tuple(traj.x[k]), normal=tuple(-d / np.linalg.norm(d)), stiffness=5000.0,
+                         damping=5.0), 1.5)
+    ts = TimeScale()
+    ctl = ImpedanceController.for_task(traj, time_scale=ts, **{**scenario.controller_options("adaptive"),
+                                                              "params": params})
+    plant = MujocoFalcon(payload=PayloadSchedule.toy(40.0, 1.5, None), start=traj.start, f_ext=wall)
+    t_wall = 0.5 + float(traj.t[k] - traj.t[0])  # settle, then the reference reaches the wall
+    log = run_replay(plant, ctl, traj, settle=0.5, approach=0, time_scale=ts, max_duration=t_wall + 0.5)
+    t0 = wall.touched_at
+    assert t0 is not None
+    contacts = [t for t, e in ctl.events if e == "contact"]
+    assert contacts and contacts[0] - t0 < 0.2
+    t = log.plant_t[:log.n]
+    m = log.m_hat[:log.n]
+    m_before = float(np.mean(m[(t >= t0 - 0.3) & (t < t0)]))
+    through = (t >= t0) & (t < contacts[0] + 0.001)
+    assert np.max(np.abs(m[through] - m_before)) / m_before < 0.10
