@@ -261,9 +261,9 @@ def test_noise_monitor_keeps_torque_and_estimate_usable_under_one_tick_noise():
             r = sim.step(tau)
         res[monitor] = (np.sqrt(np.mean(np.diff(np.array(taus), axis=0) ** 2)), c.state.payload_g,
                         c.noise_ticks_estimate)
-    # torque change per step, counts RMS: measured 69 with the monitor, about 2,000 without
+    # torque change per step, counts RMS: measured 68 with the monitor, about 2,000 without
     assert res[True][0] < 200.0 < res[False][0]
-    assert abs(res[True][1] - 40.0) < 6.0  # measured 38.1 g
+    assert abs(res[True][1] - 40.0) < 6.0  # measured 37.1 g
     assert 0.7 < res[True][2] < 1.3  # the monitor's estimate of the 1 tick RMS
     assert res[False][2] == 0.0
 
@@ -280,9 +280,11 @@ def test_noise_monitor_stays_out_of_the_way_without_noise():
     assert c.noise_ticks_estimate < 0.05 and c.estimator.band == band0
 
 
-def test_torque_prediction_reads_the_true_mass_in_the_ideal_plant():
+@pytest.mark.parametrize("rows, hz", [(6, 10.0), (10, 20.0)])
+def test_torque_prediction_reads_the_true_mass_in_the_ideal_plant(rows, hz):
     # the composite update's filtered prediction (laws.prediction_step): with exact rates and the
-    # plant's own model, the mass that explains the filtered torque is the true one
+    # plant's own model, the mass that explains the filtered torque is the true one, through one
+    # first-order stage (6 rows of filter state) or two (10 rows, the default)
     from falconlfd.control.laws import prediction_step
 
     cfg = SimConfig.ideal()
@@ -290,8 +292,8 @@ def test_torque_prediction_reads_the_true_mass_in_the_ideal_plant():
     c = make_controller("adaptive", params=cfg.params, estimator="exact", friction="none", composite_time=0.0)
     r = sim.reset(P0)
     c.reset(r)
-    F, z, y, w = np.zeros((6, 3)), np.empty(3), np.empty(3), np.empty(3)
-    P, a, h = dyn.params_vector(cfg.params), 1.0 - np.exp(-2 * np.pi * 10.0 * cfg.dt), cfg.dt
+    F, z, y, w = np.zeros((rows, 3)), np.empty(3), np.empty(3), np.empty(3)
+    P, a, h = dyn.params_vector(cfg.params), 1.0 - np.exp(-2 * np.pi * hz * cfg.dt), cfg.dt
     implied = []
     for i in range(2000):
         x_d, xd_d, xdd_d = reach(r.t, 2.0)
@@ -354,3 +356,45 @@ def test_a_reading_that_is_not_fresh_keeps_the_rate_estimate():
     other.step(dataclasses.replace(rr, ticks=tuple(int(k) + 4 for k in rr.ticks), t=rr.t - 0.0008),
                x0, np.zeros(3), np.zeros(3))
     assert np.linalg.norm(other.state.v) > 0.05  # the same reading taken as fresh: a rate spike (m/s)
+
+
+def test_second_order_prediction_filter_cuts_the_prediction_errors_noise():
+    # 40 g toy, 0.5 tick RMS encoder noise: the composite term's prediction error (grams) changes
+    # less from one sample to the next through two 20 Hz stages (the default) than through one
+    # 10 Hz stage (same low-frequency lag); measured 1.59 / 0.64 g against 2.35 / 4.77 g RMS on
+    # seeds 0 / 1
+    from falconlfd.units import GRAMS_PER_MASS_UNIT
+
+    def step_noise(**opts):
+        d = []
+        for seed in (0, 1):
+            sim = FalconSimulator(SimConfig(noise_ticks=0.5), payload=PayloadSchedule.toy(40, 0.5, None),
+                                  seed=seed)
+            c = make_controller("adaptive", **opts)
+            r = sim.reset(P0)
+            c.reset(r)
+            eps = []
+            for i in range(3000):
+                r = sim.step(c.step(r, *reach(r.t, 3.0)))
+                if i >= 1500:
+                    F = c._F
+                    eps.append(float(np.sum(c._w * F[3] * (c.m_hat * c._z - c._y))) / float(F[3] @ F[3])
+                               * GRAMS_PER_MASS_UNIT)
+            d.extend(np.diff(eps))
+        return float(np.sqrt(np.mean(np.square(d))))
+
+    assert step_noise() < 0.6 * step_noise(prediction_filter_order=1, prediction_filter_hz=10.0)
+
+
+def test_noise_band_grows_with_the_noise_squared():
+    # FOAW band (3 + n) n ticks for n ticks RMS of estimated noise: 1.75 ticks at 0.5 tick (was
+    # 4 n = 2: its lag biased the estimate on the independent plant), 4 at 1 tick (as before)
+    from falconlfd.control.controllers import _FLICKER_NOISE, _FLICKER_SHARE
+
+    c = make_controller("adaptive")
+    for n, band in ((0.0, 1.0), (0.25, 1.0), (0.5, 1.75), (1.0, 4.0)):
+        c._flicker = float(np.interp(n, _FLICKER_NOISE, _FLICKER_SHARE))
+        c._set_band()
+        assert c.estimator.band / c._band0 == pytest.approx(band)
+    with pytest.raises(InputError, match="prediction_filter_order must be 1 or 2"):
+        make_controller("adaptive", prediction_filter_order=3)

@@ -74,10 +74,15 @@ DEFAULT_DEAD_ZONE = 0.005
 DEFAULT_RATE_FILTER_HZ = 20.0
 #: Time constant (s) of the encoder-noise monitor's running share of flicker samples.
 NOISE_MONITOR_TAU = 0.2
-#: FOAW band (ticks) per tick of estimated encoder noise RMS (never below the estimator's own).
-#: 4.5 or more cut the paper experiment's torque change at 1 tick from 200 to 55 counts per step
-#: but biased the toy estimate on a short reach (20 g for 40 g) and slowed its settling.
-NOISE_BAND_PER_TICK = 4.0
+#: FOAW band (ticks) for an estimated encoder noise of n ticks RMS: (this + NOISE_BAND_PER_TICK2 n) n,
+#: never below the estimator's own: 1.75 ticks at 0.5 tick, 4 at 1 tick (docs/control.md,
+#: "The band and the prediction filter"). A wider band lags, and the lag biases the payload
+#: estimate on the independent plant (its 150 g toy x1.2 read 8.7 g low on average at 0.5 tick
+#: with 4 n, 4.6 g with this);
+#: a narrower one carries more of the noise into the torque.
+NOISE_BAND_PER_TICK = 3.0
+#: The band's growth per tick squared of noise (see NOISE_BAND_PER_TICK).
+NOISE_BAND_PER_TICK2 = 1.0
 # Share of samples whose second tick difference is 2 or more, against the RMS (ticks) of
 # Gaussian noise added before rounding; a smooth motion, quantised, never makes one (its
 # tick steps differ by at most 1 from one sample to the next), at any speed. Measured on
@@ -93,8 +98,12 @@ DEFAULT_COMPOSITE_TIME = 0.2
 #: Prediction error (grams of toy) at which the composite term runs twice as fast: its gain
 #: grows with the error (1 + |error| / this), fast after a toy change, slow on noise.
 DEFAULT_COMPOSITE_GRAMS = 10.0
-#: Cutoff (Hz) of the low-pass both sides of the torque prediction go through.
-DEFAULT_PREDICTION_FILTER_HZ = 10.0
+#: Cutoff (Hz) of each of the two first-order stages of the low-pass both sides of the torque
+#: prediction go through (DEFAULT_PREDICTION_FILTER_ORDER; one 10 Hz stage until the study's
+#: late-settling cases, docs/control.md).
+DEFAULT_PREDICTION_FILTER_HZ = 20.0
+#: Stages (1 or 2) of that low-pass.
+DEFAULT_PREDICTION_FILTER_ORDER = 2
 #: Reference speed (m/s) below which the grip is meant to rest and the adaptation holds.
 DEFAULT_REST_SPEED = 0.002
 #: Seconds of motion after which an estimate flagged uncertain at rest is trusted again.
@@ -239,7 +248,10 @@ class TrackingController(_Measured):
         (0: the tracking-error update alone, the default here and in the impedance mode;
         :class:`AdaptiveController` defaults to :data:`DEFAULT_COMPOSITE_TIME`).
     prediction_filter_hz : float
-        Cutoff of the low-pass both sides of the torque prediction go through.
+        Cutoff of each stage of the low-pass both sides of the torque prediction go through.
+    prediction_filter_order : int
+        Its first-order stages, 1 or 2 (default 2 at 20 Hz each: the same low-frequency lag as
+        one 10 Hz stage, 0.39 of its gain at 100 Hz, 0.2 at 200 Hz). The joint weights keep one.
     composite_grams : float
         The prediction-error term's gain is ``1 + |error| / composite_grams`` times its
         small-error gain (error in grams of toy; 0: a constant gain).
@@ -284,6 +296,7 @@ class TrackingController(_Measured):
                  composite_time: float = 0.0,
                  prediction_filter_hz: float = DEFAULT_PREDICTION_FILTER_HZ, leakage: float = 0.0,
                  composite_grams: float = DEFAULT_COMPOSITE_GRAMS,
+                 prediction_filter_order: int = DEFAULT_PREDICTION_FILTER_ORDER,
                  rest_speed: float = DEFAULT_REST_SPEED, mass_gain_factor: float = MASS_GAIN_FACTOR,
                  resolve_time: float = DEFAULT_RESOLVE_TIME,
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
@@ -328,6 +341,9 @@ class TrackingController(_Measured):
                              f"{prediction_filter_hz!r}")
         self.composite_time = float(composite_time)
         self.prediction_filter_hz = float(prediction_filter_hz)
+        if prediction_filter_order not in (1, 2):
+            raise InputError(f"prediction_filter_order must be 1 or 2, got {prediction_filter_order!r}")
+        self.prediction_filter_order = int(prediction_filter_order)
         self.leakage = float(leakage)
         self.composite_grams = float(composite_grams)
         self.torque_limit = float(torque_limit)
@@ -358,7 +374,7 @@ class TrackingController(_Measured):
         self.friction_correction_eps = fce
         self.gamma_hat = self.gamma0
         self._k0 = self.k
-        self._F = np.zeros((6, 3))
+        self._F = np.zeros((10 if self.prediction_filter_order == 2 else 6, 3))
         self._z = np.zeros(3)
         self._y = np.zeros(3)
         self._w = np.zeros(3)
@@ -432,7 +448,9 @@ class TrackingController(_Measured):
 
     def _set_band(self) -> None:
         if self.noise_monitor and getattr(self.estimator, "method", None) == "foaw":
-            widen = max(1.0, NOISE_BAND_PER_TICK * self.noise_ticks_estimate * _RAD_PER_TICK / self._band0)
+            n = self.noise_ticks_estimate
+            ticks = (NOISE_BAND_PER_TICK + NOISE_BAND_PER_TICK2 * n) * n
+            widen = max(1.0, ticks * _RAD_PER_TICK / self._band0)
             self.estimator.band = self._band0 * widen
 
     def _watch_noise(self, reading: Reading, h: float) -> None:

@@ -164,15 +164,18 @@ def prediction_step(q, qd, v, J, Jd, xd_d, P, tau_prev, a, h, eps, F, z, y, w):
     (low-passed) weighs each joint: near a reversal the drive's friction is unknown.
 
     ``F`` (6, 3) is the filters' state, rows: [tau - c_m b - c_d qd - c_s sigma, qd, p, J^-T Jd^T p + J^-T g,
-    weight, unused]. Writes ``z`` (the mass regressor per joint, per unit of mass), ``y`` (the
-    measured force left for the mass) and ``w`` (the joint weights), so that the prediction
-    error is ``m_hat z - y``. ``tau_prev`` is the torque that acted over the last step; a
+    weight, unused]; with 10 rows the first four go through two first-order stages (each with
+    ``a``), rows 6-9 holding the first stage and rows 0-3 the output (the weight keeps one).
+    Writes ``z`` (the mass regressor per joint, per unit of mass), ``y`` (the measured force
+    left for the mass) and ``w`` (the joint weights), so that the prediction error is
+    ``m_hat z - y``. ``tau_prev`` is the torque that acted over the last step; a
     negative ``h`` primes the filters at this sample. False if the pose is singular.
     """
     c_m, c_I, c_s, c_d, g = P[K.P_CM], P[K.P_CI], P[K.P_CS], P[K.P_CD], P[K.P_G]
     p = np.empty(3)
     c = np.empty(3)
     gq = np.empty(3)
+    second = F.shape[0] >= 10
     if not K.solve3T(J, v[0], v[1], v[2], p):
         return False
     jp0 = Jd[0, 0] * p[0] + Jd[1, 0] * p[1] + Jd[2, 0] * p[2]
@@ -191,16 +194,31 @@ def prediction_step(q, qd, v, J, Jd, xd_d, P, tau_prev, a, h, eps, F, z, y, w):
             F[2, i] = p[i]
             F[3, i] = c[i]
             F[4, i] = gq[i]
+            if second:
+                F[6, i] = r
+                F[7, i] = qd[i]
+                F[8, i] = p[i]
+                F[9, i] = c[i]
             z[i] = c[i]
             y[i] = r
             w[i] = 0.0
             continue
         qd_f0 = F[1, i]
         p_f0 = F[2, i]
-        F[0, i] += a * (r - F[0, i])
-        F[1, i] += a * (qd[i] - F[1, i])
-        F[2, i] += a * (p[i] - F[2, i])
-        F[3, i] += a * (c[i] - F[3, i])
+        if second:  # two first-order stages: rows 6-9 the first, rows 0-3 the output
+            F[6, i] += a * (r - F[6, i])
+            F[7, i] += a * (qd[i] - F[7, i])
+            F[8, i] += a * (p[i] - F[8, i])
+            F[9, i] += a * (c[i] - F[9, i])
+            F[0, i] += a * (F[6, i] - F[0, i])
+            F[1, i] += a * (F[7, i] - F[1, i])
+            F[2, i] += a * (F[8, i] - F[2, i])
+            F[3, i] += a * (F[9, i] - F[3, i])
+        else:
+            F[0, i] += a * (r - F[0, i])
+            F[1, i] += a * (qd[i] - F[1, i])
+            F[2, i] += a * (p[i] - F[2, i])
+            F[3, i] += a * (c[i] - F[3, i])
         F[4, i] += a * (gq[i] - F[4, i])
         z[i] = (F[2, i] - p_f0) / h + F[3, i]
         y[i] = F[0, i] - c_I * (F[1, i] - qd_f0) / h
