@@ -185,3 +185,35 @@ def test_errors():
     sim.close()
     with pytest.raises(PlantError, match="closed"):
         sim.step(Z)
+
+
+def test_kernels_a_real_time_run_needs_later_are_loaded_before_it_starts():
+    """numba loads a kernel from its cache at its first call, 15-20 ms: the simulator's physics
+    first ran in a replay's first real-time cycle on the emulated Falcon (which homes by a
+    scripted hand) and the watchdog stopped 13 of 17 such replays at cycle 2 or 3; the compliant
+    law of the impedance mode first runs at a contact. Both are loaded at construction/reset
+    now. A fresh interpreter, since this process has long called them."""
+    import subprocess
+    import sys
+
+    from falconlfd import _kernels as K
+
+    if not K.JIT:
+        pytest.skip("numba off: nothing is compiled")
+    code = (
+        "import numpy as np\n"
+        "from falconlfd.sim import FalconSimulator, _physics\n"
+        "from falconlfd.control import ImpedanceController\n"
+        "from falconlfd.control.impedance import impedance_step\n"
+        "sim = FalconSimulator(seed=0)\n"
+        "assert _physics.signatures, 'physics not loaded by the constructor'\n"
+        "ctl = ImpedanceController()\n"
+        "ctl.reset(sim.reset())\n"
+        "assert impedance_step.signatures, 'compliant law not loaded by reset'\n"
+        "n = len(_physics.signatures), len(impedance_step.signatures)\n"
+        "sim.step(np.zeros(3)); ctl.step(sim.reset(), sim.x.copy(), np.zeros(3), np.zeros(3))\n"
+        "ctl.alpha = 1.0; ctl.step(sim.step(np.zeros(3)), sim.x.copy(), np.zeros(3), np.zeros(3))\n"
+        "assert (len(_physics.signatures), len(impedance_step.signatures)) == n, 'new at run time'\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]

@@ -403,6 +403,12 @@ class FalconSimulator(PlantBase):
         self._delay: deque[Reading] = deque()
         self._closed = False
         self._zero3 = np.zeros(3)
+        # numba loads a kernel from its cache at the first call (15-20 ms here): do it now, not
+        # in the first step of a run (the emulated Falcon homes by its scripted hand, so the
+        # physics first ran in the replay's first real-time cycle and the watchdog stopped it)
+        _physics(self.x.copy(), self.v.copy(), self._tau.copy(), self._P, float(self.true_params.m),
+                 self.dt / self.config.substeps, 0, self._fmode, self.config.friction_smoothing,
+                 self.config.stick_iterations, self._fvec.copy())
 
     # ---------------------------------------------------------------- protocol
     @property

@@ -476,6 +476,12 @@ class ImpedanceController(TrackingController):
     def reset(self, reading: Reading) -> None:
         super().reset(reading)
         self._init_contact()
+        # the compliant law runs first at a contact: numba's cache load of its kernel (some
+        # 15 ms) would fall into that real-time cycle and the watchdog stop the replay there
+        z = np.zeros(3)
+        impedance_step(self._q, self._x, self._v, self._J, self._Jd, z, z, z, self._P, float(self.m_hat),
+                       self.K_c, self.B_c, float(self.friction_eps), float(self.friction_eps),
+                       np.empty(3), np.empty(3))
         if self.time_scale is not None:
             self.time_scale.release("contact")
 
