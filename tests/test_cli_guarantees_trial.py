@@ -246,7 +246,8 @@ def test_a_first_add_that_fails_on_a_full_disk_leaves_no_library(files, small_fs
     with the folders made for it; an existing library keeps its tasks."""
     assert (files / "traj.h5").stat().st_size > 128 * 1024
     code, _, err = run(capsys, "tasks", small_fs / "a" / "lib", "add", "reach", files / "traj.h5")
-    assert code == 2 and "Traceback" not in err and "No space left" in err, err
+    assert code == 2 and "Traceback" not in err and "the file system is full" in err, err
+    assert "files/" not in err  # said of the library, not of its inner file
     assert not any(small_fs.iterdir()), sorted(p.name for p in small_fs.rglob("*"))
     (small_fs / "mine").mkdir()  # a folder the user made stays
     code, _, err = run(capsys, "tasks", small_fs / "mine", "add", "reach", files / "traj.h5")
@@ -265,3 +266,43 @@ def test_show_of_an_interrupted_run_log_names_the_signal(files, tmp_path, capsys
     assert code == 0, err
     row = " ".join(next(ln for ln in out.splitlines() if "ended" in ln).replace("│", " ").split())
     assert row == f"ended {said}", row
+
+
+@pytest.fixture
+def mid_fs(tmp_path):
+    """4 MiB: a library and a task fit; the test fills the rest."""
+    yield from _small_fs(tmp_path, "4000k")
+
+
+def test_a_full_disk_at_any_point_of_an_add_is_one_line_and_the_library_stays_whole(files, mid_fs, capsys):
+    """With room for the task's file but not for the database's commit, SQLite's COMMIT failed,
+    and so did the ROLLBACK after it ('no transaction is active'): a traceback and exit 1. Every
+    amount of room around the file's size now gives one line and exit 2, and the library stays
+    healthy with the tasks it had."""
+    import os
+    import shutil
+
+    lib = mid_fs / "lib"
+    code, _, err = run(capsys, "tasks", lib, "add", "reach", files / "traj.h5")
+    assert code == 0, err
+    pages = -(-(files / "traj.h5").stat().st_size // 4096)
+    for extra in range(0, 12, 2):  # room for the file, and a few pages more or less
+        fill = mid_fs / "fill"
+        fill.unlink(missing_ok=True)
+        room = shutil.disk_usage(mid_fs).free - (pages + extra) * 4096
+        if room > 0:
+            with open(fill, "wb") as fh:
+                fh.truncate(0)
+                fh.write(b"\0" * room)
+                fh.flush()
+                os.fsync(fh.fileno())
+        code, out, err = run(capsys, "tasks", lib, "add", f"r{extra}", files / "traj.h5")
+        assert "Traceback" not in err, err
+        assert code in (0, 2), err
+        if code == 2:
+            assert "the file system is full" in err, err
+        fill.unlink(missing_ok=True)
+        code, out, err = run(capsys, "tasks", lib, "check")
+        assert code == 0 and "healthy" in out, out + err
+    code, out, _ = run(capsys, "tasks", lib, "list")
+    assert "reach" in out

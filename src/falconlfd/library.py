@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import getpass
 import hashlib
 import json
@@ -264,8 +265,19 @@ def _sha256(path: pathlib.Path) -> str:
 
 
 def _copy_atomic(src: pathlib.Path, dst: pathlib.Path) -> None:
-    with atomic_path(dst) as tmp:
-        shutil.copyfile(src, tmp)
+    try:
+        with atomic_path(dst) as tmp:
+            shutil.copyfile(src, tmp)
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # said of the library, not of its inner file
+            lib = dst.parent.parent
+            try:
+                free = shutil.disk_usage(lib).free
+            except OSError:
+                free = 0
+            raise LibraryError(f"{lib}: cannot write the library: the file system is full ({free} bytes "
+                               f"free, {src.stat().st_size} needed for {src.name}); make room") from None
+        raise
 
 
 # ------------------------------------------------------------------------------ library
@@ -453,7 +465,9 @@ class TaskLibrary:
                 db.execute(f"PRAGMA user_version = {version}")
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            if db.in_transaction:
+                with contextlib.suppress(sqlite3.Error):
+                    db.execute("ROLLBACK")
             raise
 
     @property
@@ -466,13 +480,19 @@ class TaskLibrary:
         try:
             db.execute("BEGIN IMMEDIATE")
         except sqlite3.OperationalError as exc:
-            raise LibraryError(f"{self.path}: the library is busy (another program holds it: {exc})"
-                               ) from None
+            if "locked" in str(exc) or "busy" in str(exc):
+                raise LibraryError(f"{self.path}: the library is busy (another program holds it: {exc})"
+                                   ) from None
+            raise LibraryError(f"{self.path}: {_db_problem(exc, self.path / DB_NAME)}") from None
         try:
             yield db
             db.execute("COMMIT")
-        except BaseException:
-            db.execute("ROLLBACK")
+        except BaseException as exc:
+            if db.in_transaction:  # SQLite has already rolled back a COMMIT that failed (a full disk)
+                with contextlib.suppress(sqlite3.Error):
+                    db.execute("ROLLBACK")
+            if isinstance(exc, sqlite3.DatabaseError):
+                raise LibraryError(f"{self.path}: {_db_problem(exc, self.path / DB_NAME)}") from None
             raise
 
     def _history(self, db, action: str, uid: str | None, detail: str = "") -> None:
