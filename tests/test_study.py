@@ -71,12 +71,13 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
-def test_ctrl_c_at_the_terminal_stops_the_study_in_one_line(tmp_path):
+@pytest.mark.parametrize("when", ["starting", "running"])
+def test_ctrl_c_at_the_terminal_stops_the_study_in_one_line(tmp_path, when):
     """A terminal's Ctrl-C goes to the whole process group, the cluster's worker processes
-    too: they died mid-case with pages of CancelledError and BrokenPipe tracebacks. Now
-    the workers ignore it and the study shuts its cluster down: one line, exit 130, no
-    worker left behind. The signal is sent once both workers run (and again every 2 s, as a
-    user would press again, since one that lands while the cluster starts is not seen)."""
+    too: they died mid-case with pages of CancelledError and BrokenPipe tracebacks. Pressed
+    once a worker process exists ("starting") or once both run cases ("running"), and again
+    every 2 s as a user would while nothing happens (one pressed in the few seconds of the
+    cluster's start is not seen): one line, exit 130, no worker left behind."""
     import os
     import signal
     import subprocess
@@ -91,27 +92,37 @@ def test_ctrl_c_at_the_terminal_stops_the_study_in_one_line(tmp_path):
     p = subprocess.Popen([sys.executable, "-c", cli, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          start_new_session=True)
     try:
+        need = 1 if when == "starting" else 3  # the workers (and the resource tracker)
         deadline = time.monotonic() + 240
-        while len(_children(p.pid)) < 2 and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
+        while len(_children(p.pid)) < need and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if when == "running":
+            time.sleep(3.0)  # into the cases
         assert p.poll() is None, p.communicate()
+        presses = 0
         while p.poll() is None and time.monotonic() < deadline:
-            os.killpg(p.pid, signal.SIGINT)  # the whole group, as the terminal does
+            os.killpg(p.pid, signal.SIGINT)  # to the whole group, as the terminal does
+            presses += 1
             try:
                 p.wait(2.0)
             except subprocess.TimeoutExpired:
                 pass
-        out, err = p.communicate(timeout=60)
+        out, err = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
     err = err.decode(errors="replace")
-    assert p.returncode == 130, err
+    # 130; or, after a second press that came while the interpreter was exiting (its handlers
+    # are back to the default then), killed by that SIGINT once the study had said it stopped
+    assert p.returncode == 130 or (p.returncode == -signal.SIGINT and presses > 1), (p.returncode, err)
     assert "interrupted (Ctrl-C)" in err and "run the same command again to resume" in err, err
     assert "Traceback" not in err and "CancelledError" not in err and "distributed." not in err, err
-    for _ in range(100):  # the nannies end their workers as the cluster closes
-        if not _children(p.pid):
+    for _ in range(100):  # the group empties as the cluster closes
+        try:
+            os.killpg(p.pid, 0)
+        except ProcessLookupError:
             break
         time.sleep(0.1)
-    assert _children(p.pid) == []
+    else:
+        raise AssertionError("processes of the study were left running")

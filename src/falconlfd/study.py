@@ -222,11 +222,9 @@ def _load(path: pathlib.Path) -> dict | None:
 
 
 def _ignoring_sigint(start):
-    """``start()`` with SIGINT ignored (in the main thread). Starting the local cluster so, the
-    worker processes it spawns inherit that: a Ctrl-C at the terminal goes to the whole process
-    group, and workers that took it died mid-case with a page of tracebacks; now only this
-    process takes it and shuts the cluster down. (One in the second or two the cluster takes to
-    start is not seen: press it again.)"""
+    """``start()`` with SIGINT ignored (from the main thread; nothing otherwise). Used to start
+    the local cluster, whose worker processes inherit the ignored SIGINT, and to shut it down
+    (a second Ctrl-C then would leave it half closed, with a traceback)."""
     import signal
     import threading
 
@@ -244,8 +242,12 @@ def _quiet_worker_logs() -> None:
     interrupted is cancelled as the cluster closes, which each worker logged as a warning with
     the task's coroutine; that is expected, so those workers log errors only there."""
     import logging
+    import signal
+    import threading
 
     logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+    if threading.current_thread() is threading.main_thread():  # (inherited already; a restarted worker too)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is for the study, not its cases
 
 
 def _shut_down(client, cluster) -> None:
@@ -259,7 +261,8 @@ def _shut_down(client, cluster) -> None:
     try:
         # a second Ctrl-C while the workers end (a case in compiled code takes up to the
         # nannies' 4 s) would leave the cluster half closed with a traceback: not taken here
-        _ignoring_sigint(lambda: (client.close(), cluster.close(timeout=20) if cluster is not None else None))
+        _ignoring_sigint(lambda: (client.close() if client is not None else None,
+                                  cluster.close(timeout=20) if cluster is not None else None))
     finally:
         log.setLevel(level)
 
@@ -299,10 +302,18 @@ def run_study(grid: StudyGrid, out: str | pathlib.Path, *, scheduler: str | None
         cluster = None
         if scheduler is None:
             n = workers or max(os.cpu_count() or 1, 1)
-            cluster = _ignoring_sigint(lambda: LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                            dashboard_address=None))
-            client = Client(cluster)
-            client.run(_quiet_worker_logs)
+
+            def start():
+                c = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+                cl = Client(c)
+                cl.run(_quiet_worker_logs)
+                return c, cl
+
+            # a terminal's Ctrl-C goes to the whole process group: workers spawned while SIGINT
+            # is ignored inherit that (they died mid-case with pages of tracebacks); one pressed
+            # in the few seconds of the start is not seen (press it again), one later is this
+            # process's alone, and its shutdown is quiet
+            cluster, client = _ignoring_sigint(start)
         else:
             client = Client(scheduler)
         try:
