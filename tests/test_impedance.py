@@ -307,9 +307,14 @@ def test_a_toy_put_on_while_blocked_is_learnt_after_the_release(tmp_path, capsys
 
 
 @pytest.mark.parametrize(("wall", "message"), [("0,0,0.12:0,0,0", "normal must not be zero"),
-                                               ("nan,0,0.12:0,0,1", "point")])
+                                               ("nan,0,0.12:0,0,1", "point"),
+                                               ("0,0.02,0.13:0,1,0", "20.0 mm behind the wall"),
+                                               ("5,0,0:1,0,0", "5000.0 mm behind the wall"),
+                                               ("0,0,0.12:0,-1,0", "starts on the wall")])
 def test_cli_replay_a_bad_wall_names_the_option(tmp_path, capsys, reach, wall, message):
-    """A zero normal or a non-finite point: exit 2, the message names --wall (it did not)."""
+    """A zero normal or a non-finite point: exit 2, the message names --wall (it did not). A
+    wall with the resting grip behind it (a normal typed the wrong way) flung the simulated grip
+    at 0.6-1.7 m/s into a safety stop; it is refused before the run."""
     from falconlfd.cli import main
     from falconlfd.storage import save_trajectory
 
@@ -429,3 +434,25 @@ def test_on_the_identified_model_an_early_stiff_wall_leaves_the_mujoco_estimate_
     m_before = float(np.mean(m[(t >= t0 - 0.3) & (t < t0)]))
     through = (t >= t0) & (t < contacts[0] + 0.001)
     assert np.max(np.abs(m[through] - m_before)) / m_before < 0.10
+
+
+def test_cli_replay_wall_options_that_would_do_nothing_are_refused(tmp_path, capsys, reach):
+    """--wall-hold without --wall, --max-toy-grams with pd were ignored; a normal of length
+    1e300 overflowed to a zero normal and switched the wall off. (The impedance mode now takes
+    --max-toy-grams as the adaptive law does.)"""
+    from falconlfd.cli import main
+    from falconlfd.obstacles import Wall
+    from falconlfd.storage import save_trajectory
+
+    p = tmp_path / "t.h5"
+    save_trajectory(reach, p)
+    for argv, message in ((["--wall-hold", "3"], "add --wall"),
+                          (["--controller", "pd", "--max-toy-grams", "10"], "has no estimate")):
+        code = main(["replay", str(p), *argv, "--no-status", "-o", str(tmp_path / "r.h5")])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err, err
+    assert not (tmp_path / "r.h5").exists()
+    assert Wall(point=(0, 0, 0.12), normal=(0, -1e300, 0)).normal == (0.0, -1.0, 0.0)
+    code = main(["replay", str(p), "--controller", "impedance", "--max-toy-grams", "25", "--no-status",
+                 "-o", str(tmp_path / "r.h5")])
+    assert code == 0 and "payload range: no toy to 25 g" in capsys.readouterr().err

@@ -58,8 +58,10 @@ class Wall:
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec("point", self.point))
         n = np.asarray(_vec("normal", self.normal))
-        if np.linalg.norm(n) < 1e-12:
+        big = float(np.max(np.abs(n)))
+        if big < 1e-12:
             raise InputError("normal must not be zero")
+        n = n / big  # first to the largest component: the length of (0, -1e300, 0) overflowed to inf
         object.__setattr__(self, "normal", tuple((n / np.linalg.norm(n)).tolist()))
         _check(self.stiffness, self.damping, self.t_on, self.t_off)
 

@@ -547,10 +547,10 @@ def replay(
     wall: Annotated[str | None, typer.Option(
         help="sim/mujoco: an obstacle, a wall through X,Y,Z (m) with normal NX,NY,NZ towards the free "
              "side, as 'X,Y,Z:NX,NY,NZ' (2000 N/m); try it with --controller impedance.")] = None,
-    wall_hold: Annotated[float, typer.Option(
-        help="sim/mujoco: the wall is taken away this long after the first touch "
-             f"{caps(0.01, TIME_CAP, 's')}.",
-        callback=bounded(0.01, TIME_CAP, "s"))] = 1.5,
+    wall_hold: Annotated[float | None, typer.Option(
+        help="sim/mujoco, with --wall: the wall is taken away this long after the first touch "
+             f"(default 1.5 s) {caps(0.01, TIME_CAP, 's')}.",
+        callback=bounded(0.01, TIME_CAP, "s"))] = None,
     max_toy_grams: Annotated[float | None, typer.Option(
         help="Heaviest toy of the payload estimate's range (g); default: what --torque-limit holds "
              "on this trajectory with a 30 % margin (docs/control.md) (above 0, at most 1000 g).",
@@ -602,13 +602,14 @@ def replay(
     # on the real Falcon a heartbeat thread also stops the motors if the loop itself hangs
     limits = SafetyLimits(torque=torque_limit, speed=speed_limit, estop_buttons=estop,
                           heartbeat=kind == "usb")
-    if kind == "usb" and not yes:
-        typer.confirm("The Falcon will move to the start of the trajectory and follow it. Keep the area "
-                      "clear; any grip button stops it. Start?", abort=True)
     obstacle = None
+    if wall is None and wall_hold is not None:
+        raise InputError("--wall-hold says when a --wall is taken away; add --wall")
     if wall is not None:
         if kind not in ("sim", "mujoco"):
             raise InputError("--wall is a simulated obstacle: use it with --device sim or mujoco")
+        import numpy as np
+
         from ..obstacles import HandWall, Wall
 
         p_txt, sep, n_txt = wall.partition(":")
@@ -619,9 +620,24 @@ def replay(
         if not sep or len(p_w) != 3 or len(n_w) != 3:
             raise typer.BadParameter(f"{wall!r} is not X,Y,Z:NX,NY,NZ", param_hint="--wall")
         try:
-            obstacle = HandWall(Wall(point=p_w, normal=n_w), wall_hold)
+            w = Wall(point=p_w, normal=n_w)
         except InputError as exc:  # a zero normal, a non-finite point: say which option
             raise InputError(f"--wall {wall!r}: {exc}") from None
+        from ..geometry import HOME
+
+        # the simulated grip rests at HOME: inside the wall its spring would fling it at the first
+        # cycle (a wall that the approach or the path meets later is what it is for)
+        for what, p in (("the grip rests (at home) and starts", HOME),):
+            depth = float(np.dot(np.asarray(w.point) - np.asarray(p, dtype=float), w.normal))
+            if depth > -1e-4:  # behind the wall, or on it
+                where = (f"{depth * 1e3:.1f} mm behind the wall" if depth > 1e-4 else "on the wall")
+                raise InputError(f"--wall {wall!r}: {what} {where} (the normal points to the free side): "
+                                 "the replay could not start freely; move the wall along the path or turn "
+                                 "its normal")
+        obstacle = HandWall(w, 1.5 if wall_hold is None else wall_hold)
+    if kind == "usb" and not yes:
+        typer.confirm("The Falcon will move to the start of the trajectory and follow it. Keep the area "
+                      "clear; any grip button stops it. Start?", abort=True)
     plant, sim, link = _open_device(kind, serial=serial, firmware=firmware, realtime=realtime, seed=seed,
                                     payload=schedule, f_ext=obstacle)
     if chosen is None:
@@ -633,8 +649,13 @@ def replay(
         from ..timescale import TimeScale
 
         time_scale = TimeScale(tau0=float(traj.t[0]))
-        ctrl = ImpedanceController.for_task(traj, params, time_scale=time_scale)
+        ctrl = ImpedanceController.for_task(traj, params, time_scale=time_scale, max_toy_grams=max_toy_grams,
+                                            points=traj.x, torque_limit=float(torque_limit))
+        _say(f"payload range: no toy to {ctrl.max_toy_grams:.0f} g")
     else:
+        if controller.value == "pd" and max_toy_grams is not None:
+            raise InputError("--max-toy-grams sets the payload estimate's range; --controller pd has no "
+                             "estimate")
         range_opts = {} if controller.value == "pd" else {
             "max_toy_grams": max_toy_grams, "points": traj.x, "torque_limit": float(torque_limit)}
         ctrl = make_controller(controller.value, params=params, **range_opts)
@@ -695,9 +716,9 @@ def replay(
     if time_scale is not None:
         ev = ", ".join(f"{name} at {t:.3f} s" for t, name in ctrl.events) or "none"
         typer.echo(f"impedance mode: contact events {ev}")
-        if obstacle is not None and obstacle.touched_at is not None:
-            typer.echo(f"wall touched at {obstacle.touched_at:.3f} s (plant time), taken away "
-                       f"{wall_hold:g} s later")
+    if obstacle is not None:
+        typer.echo(f"wall touched at {obstacle.touched_at:.3f} s (plant time), taken away {obstacle.hold:g} "
+                   "s later" if obstacle.touched_at is not None else "the wall was never touched")
     if adapts:
         from ..loop.runlog import bound_message
 
