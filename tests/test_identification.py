@@ -213,9 +213,18 @@ def test_cli_identify_install_refuses_before_the_device_opens(tmp_path, capsys, 
     out = tmp_path / "new.profile.json"
     assert main(["identify", "--device", "emulated", "--duration", "5", "-o", str(out), "--install"]) == 2
     err = capsys.readouterr().err
-    assert "--install" in err and "already exists" in err and "--force" in err
+    assert "--install: " in err and "already exists" in err and "--force" in err and "choose" not in err
     assert opened == [] and not out.exists() and target.read_text() == "{}"
     # -o naming the installed profile itself is refused as two outputs in one file
     assert main(["identify", "--device", "emulated", "--duration", "5", "-o", str(target), "--install",
                  "--force"]) == 2
     assert "name the same file" in capsys.readouterr().err and opened == []
+
+
+def test_a_profile_directory_that_is_a_file_is_named(tmp_path, capsys, monkeypatch):
+    (tmp_path / "f").write_text("x")
+    monkeypatch.setenv("FALCONLFD_PROFILE_DIR", str(tmp_path / "f"))
+    assert main(["identify", "--device", "sim", "--duration", "5", "-o", str(tmp_path / "p.json"),
+                 "--install"]) == 2
+    err = capsys.readouterr().err
+    assert "FALCONLFD_PROFILE_DIR=" in err and "is a file" in err and "Errno" not in err, err

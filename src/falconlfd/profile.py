@@ -218,7 +218,12 @@ def device_serial(plant) -> str | None:
 def profile_dir() -> pathlib.Path:
     """Directory of the installed profiles: ``$FALCONLFD_PROFILE_DIR`` or ``~/.config/falconlfd/profiles``."""
     env = os.environ.get("FALCONLFD_PROFILE_DIR")
-    return pathlib.Path(env) if env else pathlib.Path.home() / ".config" / "falconlfd" / "profiles"
+    d = pathlib.Path(env) if env else pathlib.Path.home() / ".config" / "falconlfd" / "profiles"
+    if d.exists() and not d.is_dir():
+        where = f"FALCONLFD_PROFILE_DIR={env}" if env else str(d)
+        raise InputError(f"{where}: the directory of installed device profiles is a file; "
+                         + ("point FALCONLFD_PROFILE_DIR at a directory" if env else "move that file away"))
+    return d
 
 
 def profile_path_for(key: str) -> pathlib.Path:

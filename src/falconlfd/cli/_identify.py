@@ -18,7 +18,7 @@ import typer
 
 from ..errors import InputError
 from . import app
-from ._common import Force, bounded, caps, check_outputs
+from ._common import Force, bounded, caps, check_outputs, same_file
 
 _REFUSED = 4
 _STOPPED = 3
@@ -29,6 +29,15 @@ class IdentifyDevice(enum.StrEnum):
     emulated = "emulated"
     usb = "usb"
     mujoco = "mujoco"
+
+
+def _check_install(output: pathlib.Path, installed: pathlib.Path, force: bool) -> None:
+    """-o and the installed profile; an existing installed one is said so (not 'choose another
+    --install': it is a flag, the place follows from the device)."""
+    if (installed.exists() or installed.is_symlink()) and not force and not same_file(output, installed):
+        raise InputError(f"--install: {installed} already exists (the installed profile of this device); "
+                         "pass --force to replace it")
+    check_outputs([("-o", output), ("--install", installed)], force=force)
 
 
 @app.command()
@@ -73,7 +82,7 @@ def identify(
     if install and (kind != "usb" or serial):  # the key is known before the device opens: refuse early
         early = profile_path_for(serial if kind == "usb" else kind)
         early.parent.mkdir(parents=True, exist_ok=True)
-        check_outputs([("-o", output), ("--install", early)], force=force)
+        _check_install(output, early, force)
     if kind == "sim":
         plant = FalconSimulator(SimConfig(mismatch=mismatch), seed=seed)
     else:
@@ -90,7 +99,7 @@ def identify(
         installed = profile_path_for(key)
         try:  # a USB Falcon's serial is known only now: close it before refusing
             installed.parent.mkdir(parents=True, exist_ok=True)
-            check_outputs([("-o", output), ("--install", installed)], force=force)
+            _check_install(output, installed, force)
         except BaseException:
             plant.close()
             raise
