@@ -306,3 +306,17 @@ def test_a_full_disk_at_any_point_of_an_add_is_one_line_and_the_library_stays_wh
         assert code == 0 and "healthy" in out, out + err
     code, out, _ = run(capsys, "tasks", lib, "list")
     assert "reach" in out
+
+
+def test_an_interrupted_add_says_the_task_was_not_added(files, tmp_path, capsys, monkeypatch):
+    """It said 'files are written whole or not at all' and not whether the task was in; a
+    first add's new library goes again."""
+    import falconlfd.library as L
+
+    def interrupted(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(L, "_copy_atomic", interrupted)  # Ctrl-C while the task's file is copied
+    code, _, err = run(capsys, "tasks", tmp_path / "lib", "add", "reach", files / "traj.h5")
+    assert code == 130 and "'reach' was not added; the library is as it was" in err, err
+    assert "written whole" not in err and not (tmp_path / "lib").exists()

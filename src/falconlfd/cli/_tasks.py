@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from . import app
-from ._common import Force, bounded, check_output_dir, check_outputs
+from ._common import Force, bounded, check_output_dir, check_outputs, signal_name
 
 tasks_app = typer.Typer(help="Build, edit and share a task library (a folder of tasks).",
                         no_args_is_help=True)
@@ -76,7 +76,17 @@ def add(ctx: typer.Context,
     try:
         t = lib.add(name, trajectory, demonstration=demonstration, toy_name=toy, toy_grams=toy_grams,
                     notes=notes, segments=segs, author=author)
-    except BaseException:
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt):  # say whether the task is in (the commit is atomic)
+            try:
+                there = any(t.name == name for t in lib.tasks())
+            except Exception:
+                there = False
+            typer.echo(f"interrupted ({signal_name(exc)}): {name!r} was "
+                       + ("added before it" if there else "not added; the library is as it was"), err=True)
+            if there:
+                lib.close()
+                raise
         lib.discard_if_new()  # a first add that failed (a full disk, Ctrl-C) leaves no empty library
         raise
     typer.echo(f"added {_describe(t)}")
