@@ -200,3 +200,22 @@ def test_replay_without_an_approach_far_from_the_start_names_the_option(long_tra
                  "-o", str(tmp_path / "r.h5")]) == 2
     err = capsys.readouterr().err
     assert "--approach 2" in err and "Traceback" not in err
+
+
+def test_a_ctrl_c_while_the_command_starts_is_one_line(tmp_path):
+    """A Ctrl-C in the first half second (the CLI's imports) gave a page of import traceback.
+    The entry point is imported, then SIGINT is raised before falconlfd.cli is: one line, 130."""
+    code = ("import signal, sys\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "import falconlfd._entry as e\n"
+            "import builtins\n"
+            "real = builtins.__import__\n"
+            "def imp(name, *a, **k):\n"
+            "    if name in ('cli', 'falconlfd.cli'):  # the entry point's 'from .cli import main'\n"
+            "        signal.raise_signal(signal.SIGINT)\n"
+            "    return real(name, *a, **k)\n"
+            "builtins.__import__ = imp\n"
+            "sys.exit(e.main())\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 130, p.stderr
+    assert "Traceback" not in p.stderr and "interrupted (Ctrl-C) while starting" in p.stderr, p.stderr
