@@ -456,3 +456,25 @@ def test_cli_replay_wall_options_that_would_do_nothing_are_refused(tmp_path, cap
     code = main(["replay", str(p), "--controller", "impedance", "--max-toy-grams", "25", "--no-status",
                  "-o", str(tmp_path / "r.h5")])
     assert code == 0 and "payload range: no toy to 25 g" in capsys.readouterr().err
+
+
+def test_cli_replay_paused_in_contact_until_the_time_limit_says_so(tmp_path, capsys, monkeypatch):
+    """A wall that stays (longer than the replay's time limit, shortened here to 3 s): the
+    replay stays paused in contact until that limit. The CLI said nothing of it and exited 0
+    (the new-user trial); now exit 3 and a clear line."""
+    import falconlfd.loop as loop
+    from falconlfd.cli import main
+    from falconlfd.loop import RunLog
+    from falconlfd.storage import save_trajectory
+
+    traj = minimum_jerk_trajectory(np.array([0.0, -0.02, 0.11]), np.array([0.0, 0.03, 0.12]), 1.0)
+    p = save_trajectory(traj, tmp_path / "t.h5")
+    replay = loop.run_replay  # the CLI imports it from falconlfd.loop when it runs
+    monkeypatch.setattr(loop, "run_replay", lambda *a, **kw: replay(*a, max_duration=3.0, **kw))
+    code = main(["replay", str(p), "--controller", "impedance", "--wall", "0,0.01,0.11:0,-1,0",
+                 "--wall-hold", "60", "--no-status", "-o", str(tmp_path / "r.h5")])
+    out, err = capsys.readouterr()
+    assert code == 3, (out, err)
+    assert "did not complete: paused in contact until the time limit" in err, err
+    log = RunLog.load(tmp_path / "r.h5")  # the run log is kept
+    assert log.meta["stop_reason"] == "time limit"

@@ -739,3 +739,12 @@ def replay(
     if error is not None:
         typer.echo(f"stopped: {error}", err=True)
         raise typer.Exit(_STOPPED)
+    if log.meta.get("stop_reason") == "time limit":  # the replay's clock never reached the end
+        from ..control.impedance import CONTACT
+
+        why = ("paused in contact until the time limit" if getattr(ctrl, "contact", None) == CONTACT
+               else "stopped at the time limit")
+        done = float(time_scale.tau) - float(traj.t[0])  # the limit exists only with a time scale
+        typer.echo(f"did not complete: {why} ({done:.3f} s of {traj.duration:.3f} s replayed); the run "
+                   f"log is kept", err=True)
+        raise typer.Exit(_STOPPED)
