@@ -204,6 +204,7 @@ def test_cli_identify_install_refuses_before_the_device_opens(tmp_path, capsys, 
     have loaded its firmware and asked to move first), and -o is not written."""
     import falconlfd.cli._device as dev
 
+    monkeypatch.setenv("FALCONLFD_PROFILE_DIR", str(tmp_path / "profiles"))  # others read the session's
     opened = []
     real_open = dev._open_device
     monkeypatch.setattr(dev, "_open_device", lambda *a, **k: opened.append(a) or real_open(*a, **k))

@@ -403,9 +403,9 @@ def test_observer_statistic_reads_only_a_horizontal_push_against_the_path():
 
 def test_on_the_identified_model_an_early_stiff_wall_leaves_the_mujoco_estimate_within_10_percent():
     """MuJoCo's arm is not Table 1's (identified: varphi 0.315 rad, not pi/6; m 519, not 486).
-    On Table 1 the observer misreads the push into a stiff wall early in the reach and the
-    estimate climbs 32 % before contact is declared (docs/control.md); on the model identified
-    on the plant, as with a user's installed profile, 8.3 % (an 8 s profile: 17.9 %)."""
+    On the model identified on the plant, as with a user's installed profile, the estimate
+    moves 4.2 % before contact is declared at a stiff wall early in the reach (docs/control.md,
+    measured after 0d31fe2; on Table 1 9.6 %, and 32 % before it)."""
     pytest.importorskip("mujoco")
     from falconlfd.experiment import Scenario, _demonstrate
     from falconlfd.identification import identify
