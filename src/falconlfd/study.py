@@ -261,8 +261,7 @@ def _shut_down(client, cluster) -> None:
     try:
         # a second Ctrl-C while the workers end (a case in compiled code takes up to the
         # nannies' 4 s) would leave the cluster half closed with a traceback: not taken here
-        _ignoring_sigint(lambda: (client.close() if client is not None else None,
-                                  cluster.close(timeout=20) if cluster is not None else None))
+        _ignoring_sigint(lambda: (client.close(), cluster.close(timeout=20) if cluster is not None else None))
     finally:
         log.setLevel(level)
 

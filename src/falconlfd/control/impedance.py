@@ -354,14 +354,16 @@ class ImpedanceController(TrackingController):
                     ("release_deviation", release_deviation), ("blend_time", blend_time),
                     ("pause_time", pause_time), ("calm_deviation", calm_deviation),
                     ("direction_window", direction_window), ("direction_deviation", direction_deviation),
-                    ("suspect_time", suspect_time))
+                    ("suspect_time", suspect_time), ("observer_bandwidth", observer_bandwidth),
+                    ("direction_force", direction_force), ("baseline_time", baseline_time),
+                    ("observer_friction_eps", observer_friction_eps))
         if direction_impulse is not None:  # None: the direction test is off
             positive += (("direction_impulse", direction_impulse),)
         for name, val in positive:
             if not (math.isfinite(val) and val > 0):
                 raise InputError(f"{name} must be a positive number, got {val!r}")
         for name, val in (("contact_damping", contact_damping), ("detect_time", detect_time),
-                          ("release_time", release_time)):
+                          ("release_time", release_time), ("observer_friction_gate", observer_friction_gate)):
             if not (math.isfinite(val) and val >= 0):
                 raise InputError(f"{name} must be a non-negative number, got {val!r}")
         if not (0.0 <= direction_soft < 1.0):
@@ -393,13 +395,6 @@ class ImpedanceController(TrackingController):
         self.suspect_time = float(suspect_time)
         if direction_source not in ("observer", "momentum"):
             raise InputError(f"direction_source must be 'observer' or 'momentum', got {direction_source!r}")
-        for name, val in (("observer_bandwidth", observer_bandwidth), ("direction_force", direction_force),
-                          ("baseline_time", baseline_time), ("observer_friction_eps", observer_friction_eps)):
-            if not (math.isfinite(val) and val > 0):
-                raise InputError(f"{name} must be a positive number, got {val!r}")
-        if not (math.isfinite(observer_friction_gate) and observer_friction_gate >= 0):
-            raise InputError("observer_friction_gate must be a non-negative number, got "
-                             f"{observer_friction_gate!r}")
         if not (-1.0 <= direction_cos <= 1.0):
             raise InputError(f"direction_cos must be in [-1, 1], got {direction_cos!r}")
         self.direction_source = direction_source
