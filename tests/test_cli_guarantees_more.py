@@ -154,7 +154,9 @@ def test_identify_help_states_its_caps(capsys):
     assert code == 0 and "[5 to 60 s]" in flat(out) and "[0 to 0.5]" in flat(out)
 
 
-_CLI = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+# as at a terminal (tests/test_cli_signals.py): Python's Ctrl-C handler, whatever the suite inherited
+_CLI = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))")
 
 
 def _signal_after(argv, marker: bytes, sig, timeout=300):

@@ -24,10 +24,16 @@ from falconlfd.fitting import fit_trajectory
 from falconlfd.loop import RunLog
 from falconlfd.storage import journal_path_for, load_demonstration, save_trajectory
 
-_CLI = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+# The child starts as at a terminal, with Python's own Ctrl-C handler: a child inherits an
+# ignored SIGINT (a suite started in the background by a shell without job control, as CI
+# runners and `cmd &` in a script do, ignores SIGINT and SIGQUIT), and a Ctrl-C test then
+# saw its child run to the end (exit 0).
+_CLI = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))")
 # the same with the safety layer's default watchdog at 60 s (the replay command keeps the default)
 _CLI_SLOW_WATCHDOG = (
-    "import dataclasses, sys\n"
+    "import dataclasses, signal, sys\n"
+    "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
     "import falconlfd.safety as s\n"
     "@dataclasses.dataclass(frozen=True)\n"
     "class Limits(s.SafetyLimits):\n"

@@ -224,3 +224,31 @@ def test_cartesian_model_takes_lists_and_other_dtypes(points):
     got, want = _outcome(dyn.cartesian_model, [0.0, 0.0], "v"), _outcome(dyn._cartesian_model_numpy,
                                                                          [0.0, 0.0], "v")
     assert got[0] == want[0] == "error" and got[1] == want[1]
+
+
+@needs_numba
+@pytest.mark.parametrize("margin", [0.0, 0.002, 0.005, 0.01])
+def test_in_workspace_agrees_with_numpy_inside_outside_and_at_the_edge(margin):
+    """The compiled workspace check (each plant reading goes through it) gives the numpy
+    path's answer point by point, for one point and batches, inside, outside and at the edge."""
+    rng = np.random.default_rng(7)
+    P = rng.uniform([-0.08, -0.085, 0.03], [0.08, 0.085, 0.21], (20_000, 3))
+    want = kin._in_workspace_numpy(P, margin)
+    assert 0.05 < want.mean() < 0.95  # both answers are well represented
+    got = kin.in_workspace(P, margin=margin)
+    assert got.dtype == bool and got.shape == (20_000,)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(kin.in_workspace(P.reshape(100, 200, 3), margin=margin),
+                                  want.reshape(100, 200))
+    for p, w in zip(P[:300], want[:300], strict=True):
+        one = kin.in_workspace(p, margin=margin)
+        assert type(one) is bool and one == w
+    # points on the box's faces shrunk by the margin: in (if reachable), and just beyond them: out
+    lo = np.array([b[0] for b in kin.WORKSPACE_BOX]) + margin
+    edge = np.array([lo[0], 0.0, 0.11])
+    assert kin.in_workspace(edge, margin=margin) == kin._in_workspace_numpy(edge, margin)
+    assert not kin.in_workspace(edge - [1e-12, 0.0, 0.0], margin=margin)
+    with pytest.raises(FalconError, match="finite"):
+        kin.in_workspace([np.nan, 0.0, 0.11])
+    with pytest.raises(FalconError, match="non-negative"):
+        kin.in_workspace([0.0, 0.0, 0.11], margin=-1e-3)

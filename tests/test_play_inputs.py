@@ -38,7 +38,7 @@ TIMEOUT = 300.0  # a ceiling: every wait returns as soon as what it waits for is
 
 @pytest.fixture(scope="module")
 def items():
-    # a short reach (0.2 s, peak 105 mm/s): each of the 40 sessions runs in real time; what they
+    # a short reach (0.2 s, peak 105 mm/s): each of the 20 sessions runs in real time; what they
     # check is the input's path to the task, which a longer motion would only make wait longer
     p0 = np.array(HOME)
     return [Item.whole("reach", minimum_jerk_trajectory(p0, p0 + [0.01, 0.0, 0.005], 0.2, rate=1000.0))]
@@ -179,9 +179,14 @@ def wait_for(sub, pred, what):
     raise AssertionError(f"no {what} within {TIMEOUT} s; saw {events[-20:]}")
 
 
-@pytest.mark.parametrize("device", ["sim", "emulated"])
-@pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("kind", list(DRIVERS))
+# Every input kind in every mode; the device alternates over that grid so that every kind and
+# every mode meets both devices (a pairwise design: the device's part, the motion, does not depend
+# on the input kind or the mode, and tests/test_play_session.py runs each mode on each device).
+CASES = [(kind, mode, ("sim", "emulated")[(i + j) % 2])
+         for i, kind in enumerate(DRIVERS) for j, mode in enumerate(MODES)]
+
+
+@pytest.mark.parametrize(("kind", "mode", "device"), CASES)
 def test_a_session_from_each_input_in_each_mode(kind, mode, device, items, tmp_path):
     if kind == "lsl":
         pytest.importorskip("pylsl")

@@ -511,7 +511,12 @@ def test_scan_cue_tone_is_a_wav():
     assert tone_wav(0) != tone_wav(1)  # a pitch per item
 
 
-_PLAY_CLI = "import sys; from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))"
+# The child starts as at a terminal, with Python's own Ctrl-C handler: a child inherits an
+# ignored SIGINT (a suite started in the background by a shell without job control, as CI
+# runners and `cmd &` in a script do, ignores SIGINT and SIGQUIT), and a Ctrl-C test then
+# saw its child run to the end (exit 0).
+_PLAY_CLI = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+             "from falconlfd.cli import main; sys.exit(main(sys.argv[1:]))")
 
 
 @pytest.mark.parametrize(("sig", "code", "name"),

@@ -395,6 +395,35 @@ def fk_track(q0, q1, q2, p, J, tol, max_iter, max_halvings):
 
 
 @jit
+def _legs_reach(x, y, z):
+    """All three legs reach ``(x, y, z)`` without a singular pose."""
+    ok0 = leg(x, y, z, _CP0, _SP0)[0]
+    ok1 = leg(x, y, z, _CP1, _SP1)[0]
+    ok2 = leg(x, y, z, _CP2, _SP2)[0]
+    return ok0 and ok1 and ok2
+
+
+@jit
+def workspace_batch(P, margin, lo0, hi0, lo1, hi1, lo2, hi2, out):
+    """``out[n]``: row ``n`` of ``P`` (n, 3) lies in the box ``[lo + margin, hi - margin]`` and
+    the legs reach it and the six points ``margin`` away along each axis (the point alone at
+    ``margin == 0``): :func:`falconlfd.kinematics.in_workspace` row by row. Rows are finite
+    (the caller checks)."""
+    for n in range(P.shape[0]):
+        x, y, z = P[n, 0], P[n, 1], P[n, 2]
+        ok = (lo0 + margin <= x <= hi0 - margin and lo1 + margin <= y <= hi1 - margin
+              and lo2 + margin <= z <= hi2 - margin)
+        if ok:
+            if margin > 0.0:
+                ok = (_legs_reach(x + margin, y, z) and _legs_reach(x - margin, y, z)
+                      and _legs_reach(x, y + margin, z) and _legs_reach(x, y - margin, z)
+                      and _legs_reach(x, y, z + margin) and _legs_reach(x, y, z - margin))
+            else:
+                ok = _legs_reach(x, y, z)
+        out[n] = ok
+
+
+@jit
 def ik_batch(P, Q):
     """IK of each row of ``P`` (n, 3) into ``Q`` (n, 3); the number of rows that failed
     (non-finite or out of reach; their rows are left undefined)."""

@@ -613,6 +613,16 @@ def in_workspace(p: ArrayLike, margin: float = 0.002) -> bool | np.ndarray:
     p = _as_points(p)
     if margin < 0:
         raise InputError(f"margin must be non-negative, got {margin!r}")
+    K = _FAST if _FAST is not None else _load_fast()
+    if K:  # the compiled check, row by row (a plant checks each reading: 1 kHz)
+        out = np.empty(p.shape[:-1], dtype=bool)
+        (lo0, hi0), (lo1, hi1), (lo2, hi2) = WORKSPACE_BOX
+        K.workspace_batch(_rows(p), float(margin), lo0, hi0, lo1, hi1, lo2, hi2, out.reshape(-1))
+        return bool(out) if out.ndim == 0 else out
+    return _in_workspace_numpy(p, margin)
+
+
+def _in_workspace_numpy(p: np.ndarray, margin: float) -> bool | np.ndarray:
     pts = p[..., None, :] + margin * _MARGIN_DIRS if margin > 0 else p[..., None, :]
     ok = np.ones(p.shape[:-1], dtype=bool)
     for axis, (lo, hi) in enumerate(WORKSPACE_BOX):
