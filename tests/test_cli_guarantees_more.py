@@ -395,6 +395,7 @@ def test_help_shows_no_value_placeholder_on_flags(capsys):
         text = flat(out)
         assert code == 0 and "--help" in text, path
         assert "<bool>" not in out and "BOOLEAN" not in out, (path, out)
+        assert "``" not in out, (path, out)  # reST markup of a docstring shown raw (replay's)
     code, out, _ = run(capsys, "play", "--help")
     assert "--force Replace" in flat(out) and "--realtime --no-realtime sim/mujoco" in flat(out)
     assert "--log <path>" in flat(out)

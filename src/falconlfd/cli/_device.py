@@ -559,7 +559,7 @@ def replay(
 ) -> None:
     """Replay a trajectory: move smoothly to its start, then follow it with the chosen controller.
 
-    ``--controller impedance`` is the adaptive law with the impedance mode: compliant and
+    With --controller impedance the adaptive law runs in its impedance mode: compliant and
     paused when something blocks the grip, resuming when it lets go."""
     from ..control import make_controller
     from ..dynamics import PAPER_PARAMETERS
