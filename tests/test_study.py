@@ -126,3 +126,32 @@ def test_ctrl_c_at_the_terminal_stops_the_study_in_one_line(tmp_path, when):
         time.sleep(0.1)
     else:
         raise AssertionError("processes of the study were left running")
+
+
+def test_a_lost_heartbeat_at_shutdown_is_not_printed_by_the_workers():
+    """A worker whose heartbeat came due as the interrupted study closed the scheduler printed
+    'Failed to communicate with scheduler during heartbeat.' and a traceback on the terminal (1
+    interrupted study in 10): the local workers drop that record, and only that one."""
+    import logging
+    import signal
+
+    from falconlfd.study import _NoHeartbeatLossAtShutdown, _quiet_worker_logs
+
+    log = logging.getLogger("distributed.worker")
+    before = list(log.filters)
+    sigint = signal.getsignal(signal.SIGINT)
+    try:
+        _quiet_worker_logs()
+        _quiet_worker_logs()  # a restarted worker: one filter, not two
+        ours = [f for f in log.filters if isinstance(f, _NoHeartbeatLossAtShutdown)]
+        assert len(ours) == 1
+
+        def rec(msg):
+            return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg, None, None)
+
+        assert not log.filter(rec("Failed to communicate with scheduler during heartbeat."))
+        assert log.filter(rec("Unexpected exception during heartbeat. Closing worker."))
+        assert log.filter(rec("Compute Failed"))
+    finally:
+        log.filters[:] = before
+        signal.signal(signal.SIGINT, sigint)  # _quiet_worker_logs ignores it in a worker

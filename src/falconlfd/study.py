@@ -237,15 +237,29 @@ def _ignoring_sigint(start):
         signal.signal(signal.SIGINT, old)
 
 
+class _NoHeartbeatLossAtShutdown:
+    """Logging filter for a local worker: drops the error (with a page of traceback) a worker
+    logs when its heartbeat finds the scheduler gone. The study closes the scheduler as it ends
+    or is interrupted, and a worker whose heartbeat came due in between printed it on the
+    user's terminal (1 interrupted study in 10 in the test)."""
+
+    def filter(self, record) -> bool:
+        return not record.getMessage().startswith("Failed to communicate with scheduler during heartbeat")
+
+
 def _quiet_worker_logs() -> None:
     """Run on each worker of the local cluster: a case still running when the study ends or is
     interrupted is cancelled as the cluster closes, which each worker logged as a warning with
-    the task's coroutine; that is expected, so those workers log errors only there."""
+    the task's coroutine; that is expected, so those workers log errors only there. A lost
+    heartbeat as the scheduler closes is not logged either (:class:`_NoHeartbeatLossAtShutdown`)."""
     import logging
     import signal
     import threading
 
     logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+    worker_log = logging.getLogger("distributed.worker")
+    if not any(isinstance(f, _NoHeartbeatLossAtShutdown) for f in worker_log.filters):
+        worker_log.addFilter(_NoHeartbeatLossAtShutdown())
     if threading.current_thread() is threading.main_thread():  # (inherited already; a restarted worker too)
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is for the study, not its cases
 
