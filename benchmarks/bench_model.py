@@ -7,6 +7,9 @@ vectorised numpy path it falls back to (the one that runs without numba), in the
 from __future__ import annotations
 
 import os
+import pathlib
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -17,6 +20,34 @@ from falconlfd import dynamics as dyn
 from falconlfd import kinematics as kin
 
 US = 1e6
+
+
+def _plain_python(p: np.ndarray, near: np.ndarray) -> tuple[float, float]:
+    """CPU time per call of the kernels ``ik_jac`` and warm ``fk`` as plain Python.
+
+    In a child process with ``FALCONLFD_JIT=0``: in this one a kernel's ``py_func`` would
+    still call its compiled helpers.
+    """
+    code = (
+        "import sys, time\n"
+        f"sys.path.insert(0, {str(pathlib.Path(__file__).resolve().parent)!r})\n"
+        "import numpy as np\n"
+        "from _harness import per_call\n"
+        "from falconlfd import _kernels as K, kinematics as kin\n"
+        f"p, near = np.array({p.tolist()!r}), np.array({near.tolist()!r})\n"
+        "q = kin.inverse_kinematics(p)\n"
+        "qo, J, po = np.empty(3), np.empty((3, 3)), np.empty(3)\n"
+        "x, y, z = (float(c) for c in p); q0, q1, q2 = (float(c) for c in q)\n"
+        "nx, ny, nz = (float(c) for c in near)\n"
+        "a = per_call(lambda: K.ik_jac(x, y, z, qo, J), number=300, clock=time.thread_time)\n"
+        "b = per_call(lambda: K.fk(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J), number=100,\n"
+        "             clock=time.thread_time)\n"
+        "assert not K.JIT\n"
+        "print(a, b)\n")
+    env = dict(os.environ, FALCONLFD_JIT="0")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    a, b = out.stdout.split()
+    return float(a), float(b)
 
 
 def _one_point(rows: list[Row]) -> None:
@@ -53,8 +84,7 @@ def _one_point(rows: list[Row]) -> None:
     n_j = cpu("n_j", lambda: kin._jacobian_numpy(p), number=300)
     n_jd = cpu("n_jd", lambda: kin._jacobian_derivative_numpy(p, v), number=300)
     if K.JIT:  # the same kernels run as plain Python (what FALCONLFD_JIT=0 or no numba runs)
-        p_ikj = cpu("p_ikj", lambda: K.ik_jac.py_func(x, y, z, qo, J), number=300)
-        p_fk = cpu("p_fk", lambda: K.fk.py_func(q0, q1, q2, nx, ny, nz, 1e-9, 30, 12, po, J), number=100)
+        p_ikj, p_fk = _plain_python(p, near)
         rows.append(Row("model", "kernel IK + J, compiled vs plain Python (CPU time)", p_ikj / k_ikj,
                         "x faster", f"compiled {k_ikj * US:.2f} us; plain Python {p_ikj * US:.1f} us"))
         rows.append(Row("model", "kernel warm FK, compiled vs plain Python (CPU time)", p_fk / k_fk,

@@ -92,6 +92,49 @@ def test_other_layouts_and_dtypes_take_the_same_path(points):
     assert kin.inverse_kinematics(points[0])[0] != 0.0
 
 
+def _numpy_path_fails(monkeypatch):
+    """Make the numpy path raise, so a test sees that good input never reaches it."""
+    def boom(*args, **kwargs):
+        raise AssertionError("the numpy path ran")
+
+    for name in ("_inverse_kinematics_numpy", "_jacobian_numpy", "_jacobian_derivative_numpy",
+                 "_inverse_kinematics_and_jacobian_numpy"):
+        monkeypatch.setattr(kin, name, boom)
+    monkeypatch.setattr(dyn, "_cartesian_model_numpy", boom)
+    monkeypatch.setattr(kin, "forward_kinematics_result", boom)
+
+
+@needs_numba
+def test_one_point_views_and_read_only_arrays_give_the_same_bits(points, monkeypatch):
+    """One point reaches the kernels' compiled functions without numba's type dispatch
+    (kinematics' fast check): a strided view of shape (3,), a read-only array and a list
+    must give exactly the numbers of a contiguous copy, in the kernels, in fresh arrays."""
+    rng = np.random.default_rng(8)
+    cases = []
+    for p in points[:40]:
+        v = rng.normal(scale=0.2, size=3)
+        q = kin.inverse_kinematics(p)
+        guess = p + rng.normal(scale=1e-4, size=3)
+        want = (q, kin.jacobian(p), kin.jacobian_derivative(p, v), kin.inverse_kinematics_and_jacobian(p),
+                kin.forward_kinematics(q, guess))
+        cases.append(((p, v, q, guess), want))
+    _numpy_path_fails(monkeypatch)
+    for args, want in cases:
+        strided = [np.ascontiguousarray(np.stack([a, a + 1.0]).T)[:, 0] for a in args]
+        frozen = [a.copy() for a in args]
+        for a in frozen:
+            a.flags.writeable = False
+        for pp, vv, qq, gg in (strided, frozen, [list(a) for a in args]):
+            np.testing.assert_array_equal(kin.inverse_kinematics(pp), want[0])
+            np.testing.assert_array_equal(kin.jacobian(pp), want[1])
+            np.testing.assert_array_equal(kin.jacobian_derivative(pp, vv), want[2])
+            for got, w in zip(kin.inverse_kinematics_and_jacobian(pp), want[3], strict=True):
+                np.testing.assert_array_equal(got, w)
+            if not isinstance(qq, list):  # a list takes the checked path of forward kinematics
+                np.testing.assert_array_equal(kin.forward_kinematics(qq, gg), want[4])
+        assert kin.jacobian(args[0]) is not kin.jacobian(args[0])
+
+
 UNREACH = [0.0, 0.0, 0.3]
 BAD_POINTS = [
     [0.0, 0.0, 0.2],                                     # out of reach
@@ -163,14 +206,7 @@ def test_forward_kinematics_errors_unchanged():
 @needs_numba
 def test_public_functions_dispatch_to_the_kernels(points, monkeypatch):
     # with numba, good input never reaches the numpy path: make it fail and call the API
-    def boom(*args, **kwargs):
-        raise AssertionError("the numpy path ran")
-
-    for name in ("_inverse_kinematics_numpy", "_jacobian_numpy", "_jacobian_derivative_numpy",
-                 "_inverse_kinematics_and_jacobian_numpy"):
-        monkeypatch.setattr(kin, name, boom)
-    monkeypatch.setattr(dyn, "_cartesian_model_numpy", boom)
-    monkeypatch.setattr(kin, "forward_kinematics_result", boom)
+    _numpy_path_fails(monkeypatch)
     p, v = points[5], np.array([0.1, 0.0, -0.1])
     kin.inverse_kinematics(p), kin.jacobian(p), kin.jacobian_derivative(p, v)
     kin.inverse_kinematics(points), kin.jacobian(points), kin.jacobian_derivative(points, v)

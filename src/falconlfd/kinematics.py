@@ -37,8 +37,10 @@ reference [11]); the Jacobian row of leg i (FALCON.md section 3, paper eq. 1) is
 Two implementations sit side by side, behind one public function each. When numba is
 installed (the ``fast`` extra, and ``FALCONLFD_JIT`` is not ``0``), the public functions
 dispatch one point and batches to the compiled kernels of :mod:`falconlfd._kernels`; their
-input check is a quick test for a float64 array of shape ``(3,)`` (or ``(..., 3)``), the
-finiteness check runs inside the kernel. Without numba, and whenever a kernel reports a
+input check is a quick test for a float64 ndarray of shape ``(3,)`` (or ``(..., 3)``), the
+finiteness and range checks run inside the kernel, and one point calls the kernel's
+compiled function directly (:func:`falconlfd._kernels.point_entries`, without numba's type
+dispatch, which that quick test makes safe). Without numba, and whenever a kernel reports a
 failure (a non-finite or unreachable point), the vectorised numpy path below runs: it is
 the reference, and it is the only code that raises, so both paths give the same results
 (to rounding) and exactly the same errors. The tests check one against the other, for
@@ -104,30 +106,44 @@ _OFFSET_RAD = math.radians(ENCODER_OFFSET_DEG)
 
 _F64 = np.dtype(np.float64)
 _HOME_ARR = np.array(HOME)  # the default guess of the fast path (never written)
+_S3 = (3,)
+_ndarray = np.ndarray
+_empty = np.empty
 
 #: The compiled kernels module once loaded (None: not looked at yet; False: numba absent or
 #: disabled, the numpy path serves every call).
 _FAST = None
+#: The point kernels' compiled functions, called directly (:func:`falconlfd._kernels.
+#: point_entries`: no type dispatch, so only exact float64 arrays of shape (3,) are passed);
+#: bound with ``_FAST`` (None before, False without numba).
+_ik_point = _jac_point = _ik_jac_point = _jdot_point = _fk_point = None
 
 
 def _load_fast():
     """Import the kernels on first use (numba's import is slow; the core imports without it)."""
-    global _FAST
+    global _FAST, _ik_point, _jac_point, _ik_jac_point, _jdot_point, _fk_point
     from . import _kernels
 
+    if _kernels.JIT:
+        e = _kernels.point_entries()
+        _ik_point, _jac_point, _ik_jac_point = e["ik_point"], e["jac_point"], e["ik_jac_point"]
+        _jdot_point, _fk_point = e["jdot_point"], e["fk_point"]
+    else:
+        _ik_point = _jac_point = _ik_jac_point = _jdot_point = _fk_point = False
     _FAST = _kernels if _kernels.JIT else False
     return _FAST
 
 
 def _as_array(p) -> np.ndarray:
     """``p`` as a float ndarray, without a copy when it is one already (the fast check)."""
-    if type(p) is np.ndarray and p.dtype is _F64:
+    if type(p) is _ndarray and p.dtype is _F64:
         return p
     return np.asarray(p, dtype=float)
 
 
 def _rows(p: np.ndarray) -> np.ndarray:
-    """A batch of shape (..., 3) as a C-contiguous (n, 3) array for the batch kernels."""
+    """A batch of shape (..., 3) as a C-contiguous (n, 3) array for the batch kernels
+    (a view, not a copy, when it is C-contiguous already)."""
     return np.ascontiguousarray(p.reshape(-1, 3))
 
 
@@ -251,16 +267,19 @@ def inverse_kinematics(p: ArrayLike) -> np.ndarray:
     UnreachableError
         If a point is out of reach (no real solution, or a singular pose).
     """
-    K = _FAST if _FAST is not None else _load_fast()
-    if K:
+    if _ik_point and type(p) is _ndarray and p.shape == _S3 and p.dtype is _F64:  # the fast check
+        q = _empty(3)
+        if _ik_point(p, q):
+            return q
+    elif _FAST if _FAST is not None else _load_fast():
         p = _as_array(p)
-        if p.shape == (3,):
-            q = np.empty(3)
-            if K.ik_point(p, q):
+        if p.shape == _S3:  # a list, another dtype or byte order
+            q = _empty(3)
+            if _ik_point(p, q):
                 return q
         elif p.ndim > 1 and p.shape[-1] == 3:
-            Q = np.empty(p.shape)
-            if K.ik_batch(_rows(p), Q.reshape(-1, 3)) == 0:
+            Q = _empty(p.shape)
+            if _FAST.ik_batch(_rows(p), Q.reshape(-1, 3)) == 0:
                 return Q
     return _inverse_kinematics_numpy(p)
 
@@ -289,16 +308,19 @@ def jacobian(p: ArrayLike) -> np.ndarray:
     InputError, UnreachableError
         As :func:`inverse_kinematics`.
     """
-    K = _FAST if _FAST is not None else _load_fast()
-    if K:
+    if _jac_point and type(p) is _ndarray and p.shape == _S3 and p.dtype is _F64:
+        J = _empty((3, 3))
+        if _jac_point(p, J):
+            return J
+    elif _FAST if _FAST is not None else _load_fast():
         p = _as_array(p)
-        if p.shape == (3,):
-            J = np.empty((3, 3))
-            if K.jac_point(p, J):
+        if p.shape == _S3:
+            J = _empty((3, 3))
+            if _jac_point(p, J):
                 return J
         elif p.ndim > 1 and p.shape[-1] == 3:
-            JJ = np.empty(p.shape + (3,))
-            if K.jac_batch(_rows(p), JJ.reshape(-1, 3, 3)) == 0:
+            JJ = _empty(p.shape + _S3)
+            if _FAST.jac_batch(_rows(p), JJ.reshape(-1, 3, 3)) == 0:
                 return JJ
     return _jacobian_numpy(p)
 
@@ -315,13 +337,22 @@ def inverse_kinematics_and_jacobian(p: ArrayLike) -> tuple[np.ndarray, np.ndarra
     Same arguments, results and errors as the two functions; one call costs about as much
     as one of them.
     """
-    K = _FAST if _FAST is not None else _load_fast()
-    if K:
+    if _ik_jac_point and type(p) is _ndarray and p.shape == _S3 and p.dtype is _F64:
+        q = _empty(3)
+        J = _empty((3, 3))
+        if _ik_jac_point(p, q, J):
+            return q, J
+    elif _FAST if _FAST is not None else _load_fast():
         p = _as_array(p)
-        if p.ndim >= 1 and p.shape[-1] == 3:
-            Q = np.empty(p.shape)
-            JJ = np.empty(p.shape + (3,))
-            if K.ik_jac_batch(_rows(p), Q.reshape(-1, 3), JJ.reshape(-1, 3, 3)) == 0:
+        if p.shape == _S3:
+            q = _empty(3)
+            J = _empty((3, 3))
+            if _ik_jac_point(p, q, J):
+                return q, J
+        elif p.ndim > 1 and p.shape[-1] == 3:
+            Q = _empty(p.shape)
+            JJ = _empty(p.shape + _S3)
+            if _FAST.ik_jac_batch(_rows(p), Q.reshape(-1, 3), JJ.reshape(-1, 3, 3)) == 0:
                 return Q, JJ
     return _inverse_kinematics_and_jacobian_numpy(p)
 
@@ -356,20 +387,24 @@ def jacobian_derivative(p: ArrayLike, v: ArrayLike) -> np.ndarray:
     InputError, UnreachableError
         As :func:`inverse_kinematics` (``v`` is named in the message when it is bad).
     """
-    K = _FAST if _FAST is not None else _load_fast()
-    if K:
+    if (_jdot_point and type(p) is _ndarray and type(v) is _ndarray and p.shape == _S3
+            and v.shape == _S3 and p.dtype is _F64 and v.dtype is _F64):
+        Jd = _empty((3, 3))
+        if _jdot_point(p, v, Jd):
+            return Jd
+    elif _FAST if _FAST is not None else _load_fast():
         p = _as_array(p)
         try:
             v = _as_array(v)
         except (TypeError, ValueError):  # the numpy path reports p first, then v
             return _jacobian_derivative_numpy(p, v)
-        if p.shape == (3,) and v.shape == (3,):
-            Jd = np.empty((3, 3))
-            if K.jdot_point(p, v, Jd):
+        if p.shape == _S3 and v.shape == _S3:
+            Jd = _empty((3, 3))
+            if _jdot_point(p, v, Jd):
                 return Jd
-        elif p.ndim > 1 and p.shape[-1] == 3 and (v.shape == p.shape or v.shape == (3,)):
-            JD = np.empty(p.shape + (3,))
-            if K.jdot_batch(_rows(p), _rows(v), JD.reshape(-1, 3, 3)) == 0:
+        elif p.ndim > 1 and p.shape[-1] == 3 and (v.shape == p.shape or v.shape == _S3):
+            JD = _empty(p.shape + _S3)
+            if _FAST.jdot_batch(_rows(p), _rows(v), JD.reshape(-1, 3, 3)) == 0:
                 return JD
     return _jacobian_derivative_numpy(p, v)
 
@@ -560,18 +595,21 @@ def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: flo
     ConvergenceError
         If no point within ``tol`` was found; carries the residual and iteration count.
     """
-    K = _FAST if _FAST is not None else _load_fast()
-    if (K and type(q) is np.ndarray and q.dtype is _F64 and q.shape == (3,)
-            and type(tol) is float and tol > 0.0 and type(max_iter) is int and max_iter >= 1
-            and type(max_halvings) is int and max_halvings >= 0
-            and type(continuation_steps) is int and continuation_steps >= 0):
-        # the first attempt from the guess in one compiled call; anything else (a bad
-        # argument, no convergence, the continuation retry) takes the checked path below
+    if _fk_point is None:
+        _load_fast()
+    if (_fk_point and type(q) is _ndarray and q.shape == _S3 and q.dtype is _F64 and type(tol) is float
+            and type(max_iter) is int and type(max_halvings) is int and type(continuation_steps) is int):
+        # the first attempt from the guess in one compiled call, which also checks that the
+        # input is finite and the constants in range; anything else (a bad argument, no
+        # convergence, the continuation retry) takes the checked path below
         g = _HOME_ARR if guess is None else guess
-        if type(g) is np.ndarray and g.dtype is _F64 and g.shape == (3,):
-            p = np.empty(3)
-            if K.fk_point(q, g, tol, max_iter, max_halvings, p):
-                return p
+        if type(g) is _ndarray and g.shape == _S3 and g.dtype is _F64:
+            p = _empty(3)
+            try:
+                if _fk_point(q, g, tol, max_iter, max_halvings, continuation_steps, p):
+                    return p
+            except OverflowError:  # an int beyond int64: the checked path says which
+                pass
     r = forward_kinematics_result(q, guess, tol=tol, max_iter=max_iter, max_halvings=max_halvings,
                                   continuation_steps=continuation_steps)
     if not r.converged:
