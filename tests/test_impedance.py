@@ -67,6 +67,20 @@ def _wall_at_middle(traj, t_off=math.inf):
                 t_off=t_off)
 
 
+def _phases(ctl):
+    """The contact events without the retries (a retry while the obstacle is still there ends
+    "still blocked"; the release that follows is the obstacle's going)."""
+    return [e for _, e in ctl.events if e not in ("retry", "still blocked") and not e.startswith("load ")]
+
+
+def _retries_found_it_blocked(ctl):
+    """Every retry before the last release found the grip still blocked."""
+    ev = [e for _, e in ctl.events]
+    last = len(ev) - 1 - ev[::-1].index("release") if "release" in ev else len(ev)
+    tries = [i for i, e in enumerate(ev[:last]) if e == "retry"]
+    return all(i + 1 < len(ev) and ev[i + 1] == "still blocked" for i in tries)
+
+
 def _blocked(traj, controller, ts, wall):
     sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 0.2, None), start=traj.start, f_ext=wall)
     sig = []
@@ -88,7 +102,8 @@ def test_blocked_mid_replay_pauses_gently_and_resumes_when_released(reach):
     stop = float(t[np.flatnonzero((t >= touch) & (sig == 0.0))[0]])
     assert stop - touch <= 0.2  # paused within 0.2 s of the first touch
     assert F.max() < 2.0  # N, beyond the toy, which the controller carries
-    assert [e for _, e in ctl.events] == ["contact", "release", "adapting"]
+    assert _phases(ctl) == ["contact", "release", "adapting"]
+    assert _retries_found_it_blocked(ctl)
     m_before = float(np.mean(log.m_hat[(t > touch - 0.2) & (t < touch)]))
     t_contact = ctl.events[0][0]
     # from the moment contact is declared (the estimate rolled back, then frozen) to the end
@@ -119,7 +134,8 @@ def test_blocked_across_a_sideways_path_the_direction_test_catches_it_early(obst
     ctl = ImpedanceController.for_task(traj, time_scale=ts)
     log, F, sig = _blocked(traj, ctl, ts, block)
     assert ctl.suspicions >= 1
-    assert [e for _, e in ctl.events] == ["contact", "release", "adapting"]
+    assert _phases(ctl) == ["contact", "release", "adapting"]
+    assert _retries_found_it_blocked(ctl)
     t = log.plant_t
     t_contact = ctl.events[0][0]
     k = int(np.searchsorted(t, t_contact))
@@ -127,7 +143,8 @@ def test_blocked_across_a_sideways_path_the_direction_test_catches_it_early(obst
     assert np.any(sig == 0.0)  # the replay paused
     touch = float(t[np.flatnonzero(F > 0)[0]])
     m_before = float(np.mean(log.m_hat[(t > touch - 0.1) & (t < touch)]))
-    through = (t >= touch) & (t <= ctl.events[1][0])  # from the touch to the release
+    t_release = next(te for te, e in ctl.events if e == "release")
+    through = (t >= touch) & (t <= t_release)  # from the touch to the release
     assert np.max(np.abs(log.m_hat[through] - m_before)) < 0.1 * m_before
     assert log.meta["stop_reason"] == "completed"
     assert np.linalg.norm(log.truth_x[-1] - traj.end) < 2e-3
@@ -478,3 +495,74 @@ def test_cli_replay_paused_in_contact_until_the_time_limit_says_so(tmp_path, cap
     assert "did not complete: paused in contact until the time limit" in err, err
     log = RunLog.load(tmp_path / "r.h5")  # the run log is kept
     assert log.meta["stop_reason"] == "time limit"
+
+
+@pytest.fixture(scope="module")
+def ceiling_reach():
+    """The new-user trial's reach: 6.2 s from (5, -52, 108) to (0, 50, 140) mm; a ceiling at
+    y = 20 mm (``--wall 0,0.02,0.13:0,-1,0``) blocks it at 3.8 s, taken away 1.5 s later."""
+    return minimum_jerk_trajectory(np.array([0.005, -0.052, 0.108]), np.array([0.0, 0.05, 0.14]), 6.2)
+
+
+@pytest.mark.parametrize(("payload", "grams"), [("+40g@4.5", 40.0), ("+20g@4.5", 20.0),
+                                                ("+40g@1.5,-40g@5", 0.0)])
+def test_a_toy_changed_while_blocked_mid_path_is_found_by_retrying(tmp_path, capsys, ceiling_reach, payload,
+                                                                   grams):
+    """The toy goes on (or off) while a ceiling holds the grip mid-path, the estimate frozen; the
+    ceiling goes away. At rest the toy's weight and the ceiling's push are the same force along
+    gravity, and the spring's offset (2.7 mm for 40 g) stayed above the 1 mm release: paused
+    until the time limit (docs/control.md). Now the replay is resumed by trying: the first retry,
+    with the ceiling still there, finds the grip blocked and pauses again; a later one finds it
+    following, releases and the estimate learns the toy. The replay completes."""
+    from falconlfd.cli import main
+    from falconlfd.loop import RunLog
+    from falconlfd.storage import save_trajectory
+
+    p = save_trajectory(ceiling_reach, tmp_path / "t.h5")
+    code = main(["replay", str(p), "--controller", "impedance", "--wall", "0,0.02,0.13:0,-1,0", "--payload",
+                 payload, "--no-status", "-o", str(tmp_path / "r.h5")])
+    out, err = capsys.readouterr()
+    assert code == 0, (out, err)
+    events = out.split("impedance mode: contact events")[1].splitlines()[0]
+    first = events.index("retry at")
+    assert events.index("still blocked at") > first  # the ceiling was still there at the first retry
+    assert "release at" in events[first:]
+    log = RunLog.load(tmp_path / "r.h5")
+    assert log.meta["stop_reason"] == "completed"
+    assert 2 <= log.meta["retries"] <= 4 and log.meta["retries_blocked"] >= 1
+    np.testing.assert_allclose(log.x_d[log.n - 1], ceiling_reach.end, atol=1e-9)
+    assert abs(log.payload_estimate_g[log.n - 1] - grams) < 4.0  # learnt, within 10 % of a 40 g toy
+    t = log.plant_t[:log.n]
+    touch = float(out.split("wall touched at ")[1].split(" s")[0])
+    F = np.array([np.linalg.norm(Wall(point=(0, 0.02, 0.13), normal=(0, -1, 0)).force(t[k], log.truth_x[k],
+                                                                                        log.truth_v[k]))
+                  if touch <= t[k] < touch + 1.5 else 0.0 for k in range(log.n)])
+    assert F.max() < 2.0  # N, retries included
+    assert main(["show", str(tmp_path / "r.h5")]) == 0
+    shown = capsys.readouterr().out
+    assert "contact events" in shown and f"({log.meta['retries']} retries to resume" in shown, shown
+
+
+def test_a_hand_that_keeps_holding_is_not_taken_for_a_toy(ceiling_reach):
+    """A hand holds the grip mid-path and does not let go; a 40 g toy goes on meanwhile. The
+    retries find the grip blocked every time (the hand pulls it back as the reference moves on):
+    paused gently until the time limit, never released, the estimate frozen within 10 % of its
+    value before the touch (it did not learn the hand), the force under 2 N throughout."""
+    traj = ceiling_reach
+    k = int(np.searchsorted(traj.t - traj.t[0], 3.0))
+    hand = HeldPoint(point=tuple(traj.x[k]), stiffness=300.0, damping=3.0, t_on=3.0, t_off=math.inf)
+    ts = TimeScale()
+    ctl = ImpedanceController.for_task(traj, time_scale=ts)
+    sim = FalconSimulator(payload=PayloadSchedule.toy(40.0, 4.5, None), seed=0, start=traj.start, f_ext=hand)
+    log = run_replay(sim, ctl, traj, settle=0.5, approach=0, time_scale=ts, max_duration=12.0)
+    assert log.meta["stop_reason"] == "time limit"
+    assert "release" not in [e for _, e in ctl.events]
+    assert ctl.retries >= 1 and ctl.retries_blocked == ctl.retries  # then the pull is off gravity: no more
+    t = log.plant_t[:log.n]
+    m = log.m_hat[:log.n]
+    m_before = float(np.mean(m[(t >= 2.7) & (t < 3.0)]))
+    t_contact = next(te for te, e in ctl.events if e == "contact")
+    after = t >= t_contact + 0.002
+    assert np.max(np.abs(m[after] - m_before)) < 0.1 * m_before
+    F = np.array([np.linalg.norm(hand.force(t[i], log.truth_x[i], log.truth_v[i])) for i in range(log.n)])
+    assert F.max() < 2.0

@@ -679,6 +679,9 @@ def replay(
     def annotate(log) -> None:
         log.meta.update(payload=schedule.schedule.describe(), torque_limit=float(torque_limit),
                         speed_limit=float(speed_limit), faults=",".join(f"{n}@{t:g}" for t, n in faults))
+        if time_scale is not None:  # the impedance mode's contacts and retries, for `show`
+            log.meta.update(contact_events=", ".join(f"{name} at {t:.3f} s" for t, name in ctrl.events),
+                            retries=int(ctrl.retries), retries_blocked=int(ctrl.retries_blocked))
 
     error = None
     try:
@@ -716,6 +719,9 @@ def replay(
     if time_scale is not None:
         ev = ", ".join(f"{name} at {t:.3f} s" for t, name in ctrl.events) or "none"
         typer.echo(f"impedance mode: contact events {ev}")
+        if ctrl.retries:
+            typer.echo(f"impedance mode: {ctrl.retries} {'retry' if ctrl.retries == 1 else 'retries'} to "
+                       f"resume, {ctrl.retries_blocked} found the grip still blocked")
     if obstacle is not None:
         typer.echo(f"wall touched at {obstacle.touched_at:.3f} s (plant time), taken away {obstacle.hold:g} "
                    "s later" if obstacle.touched_at is not None else "the wall was never touched")

@@ -70,6 +70,23 @@ it counts the readings' own times):
   obstacle went away and the spring brought the grip back to the paused reference): the
   hold is released (the replay resumes, ramping up), :math:`\alpha` ramps to 0, and the
   estimate adapts again once :math:`\alpha` is back to 0.
+* **resume by trying** (:meth:`ImpedanceController._retry`): a toy put on or taken off while the
+  grip is held leaves the spring's rest point offset by :math:`\Delta m\, g / K_c` (2.7 mm for
+  40 g) once the obstacle has gone, above :math:`e_{off}`; at rest a ceiling's push and a toy's
+  weight are the same force along gravity. So, paused and the grip still (within
+  ``retry_still``) for ``retry_time``, with a deviation a toy of the estimate's range could
+  leave (along gravity, horizontal part within :math:`e_{off}`), the replay is resumed slowly
+  (``retry_ramp``) with the estimate still frozen and the compliant law on. Still blocked, the
+  grip falls behind the moving reference (by ``retry_lag``, or by more than half the reference's
+  travel over the second half of ``retry_travel``): held again (``"still blocked"``). Following
+  for ``retry_travel``: released, the estimate set from the spring's offset along gravity while
+  following (:math:`\Delta m = -K_c e_y / g`, event ``"load"``), the compliant law bringing the
+  grip back to the reference before the tracking law takes over (the deviation's size does not
+  hold it compliant, and the direction test, which reads the tracking law's pull back as a push,
+  waits until the deviation is under half :math:`e_{dir}`), then the estimate adapts. At most
+  ``max_retries`` a contact, none that could wind the spring past ``retry_force``; after a
+  failed one the next waits for the grip to move and be still again, or for ``retry_time``
+  times 2 to the number of failures.
 
 :math:`e_{on}` (2 mm) is about twice the largest deviation of free tracking in the paper's
 experiment with a 40 g toy added and removed (0.6-0.7 mm, ``make demo``) and above that of a
@@ -114,7 +131,7 @@ from .. import _kernels as K
 from ..dynamics import PAPER_PARAMETERS, DynamicParameters
 from ..errors import InputError
 from ..plant import Reading
-from ..units import NEWTON_METRES_PER_COUNT
+from ..units import GRAMS_PER_MASS_UNIT, NEWTON_METRES_PER_COUNT
 from .controllers import ControllerError, TrackingController
 
 __all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "disturbance_step", "observer_statistic",
@@ -313,6 +330,23 @@ class ImpedanceController(TrackingController):
     direction_contact : float or None
         Multiple of the threshold at which the observer's statistic alone declares contact
         (None: never; contact then needs the deviation).
+    retry_time : float or None
+        Seconds the grip must be still, paused in contact, before a retry (None: no retries).
+    retry_ramp : float
+        Duration (s) of a retry's ramp of the replay's rate from 0 back to its nominal value.
+    retry_travel : float
+        Reference travel (m) over which the grip must follow for a retry to release.
+    retry_lag : float
+        How far (m) the grip may fall behind the moving reference in a retry (the spring's
+        wind-up when still blocked).
+    retry_move : float
+        How far (m) the grip must move, after a failed retry, for the next to come early.
+    retry_still : float
+        How far (m) the grip may move and still count as still.
+    retry_force : float
+        N: no retry when :math:`K_c (\\lVert e\\rVert + ` ``retry_lag`` :math:`)` would exceed it.
+    max_retries : int
+        Retries in one contact at most.
     **options
         The adaptive law's options (:class:`~falconlfd.control.TrackingController`).
 
@@ -325,7 +359,12 @@ class ImpedanceController(TrackingController):
     frozen : bool
         Whether the payload estimate is frozen.
     events : list of (float, str)
-        Times (s, the readings' clock) of ``"contact"``, ``"release"``, ``"adapting"``.
+        Times (s, the readings' clock) of ``"contact"``, ``"release"``, ``"adapting"``,
+        ``"retry"``, ``"still blocked"`` and ``"load +X g"`` (the load a retry measured).
+    trying : bool
+        Whether a retry is under way.
+    retries, retries_blocked : int
+        Retries since the reset, and how many of them found the grip still blocked.
     suspect : bool
         Whether the direction test suspects an obstacle now (the estimate is frozen).
     suspicions : int
@@ -348,6 +387,10 @@ class ImpedanceController(TrackingController):
                  direction_force: float = 0.02, baseline_time: float = 0.2, direction_cos: float = 0.5,
                  observer_friction_eps: float = 0.005, observer_friction_gate: float = 0.05,
                  direction_contact: float | None = 2.5,
+                 retry_time: float | None = 0.5, retry_ramp: float = 1.0, retry_travel: float = 0.003,
+                 retry_lag: float = 0.0015,
+                 retry_move: float = 0.0005, retry_still: float = 0.00025, retry_force: float = 1.5,
+                 max_retries: int = 10,
                  **options) -> None:
         super().__init__(params, mass_gain_factor=mass_gain_factor, **options)
         positive = (("contact_stiffness", contact_stiffness), ("contact_deviation", contact_deviation),
@@ -408,6 +451,23 @@ class ImpedanceController(TrackingController):
                                                   and direction_contact >= 1.0):
             raise InputError(f"direction_contact must be a number >= 1 (or None), got {direction_contact!r}")
         self.direction_contact = None if direction_contact is None else float(direction_contact)
+        for name, val in (("retry_ramp", retry_ramp), ("retry_travel", retry_travel),
+                          ("retry_lag", retry_lag), ("retry_move", retry_move), ("retry_still", retry_still),
+                          ("retry_force", retry_force)):
+            if not (math.isfinite(val) and val > 0):
+                raise InputError(f"{name} must be a positive number, got {val!r}")
+        if retry_time is not None and not (math.isfinite(retry_time) and retry_time > 0):
+            raise InputError(f"retry_time must be a positive number of seconds (or None), got {retry_time!r}")
+        if isinstance(max_retries, bool) or int(max_retries) != max_retries or max_retries < 0:
+            raise InputError(f"max_retries must be a whole number >= 0, got {max_retries!r}")
+        self.retry_time = None if retry_time is None else float(retry_time)
+        self.retry_ramp = float(retry_ramp)
+        self.retry_travel = float(retry_travel)
+        self.retry_lag = float(retry_lag)
+        self.retry_move = float(retry_move)
+        self.retry_still = float(retry_still)
+        self.retry_force = float(retry_force)
+        self.max_retries = int(max_retries)
         self._observed = False  # whether the last direction statistic came from the observer
         self._xh = np.zeros(3)
         self._vh = np.zeros(3)
@@ -467,6 +527,24 @@ class ImpedanceController(TrackingController):
         self._after_release = False
         self._moved_since_release = 0.0
         self._obs_primed = False
+        # resume by trying (_retry): while paused in contact and at rest, the replay is resumed
+        # slowly with the estimate still frozen and the compliant law on
+        self.trying = False
+        self._released_t = -math.inf
+        self._blend_from = math.nan  # a retry's release: since when the hand-over to the tracking law waits
+        self._retried = False  # released by a retry, until its sag is gone (below direction_deviation / 2)
+        self.retries = 0  # retries since the reset
+        self.retries_blocked = 0  # of them, those that found the grip still blocked
+        self._fails = 0  # failed retries in the current contact
+        self._rest_for = 0.0
+        self._fail_t = -math.inf
+        self._fail_x = None  # where the grip came to rest after the last failed retry
+        self._try_e0 = np.zeros(3)
+        self._try_xd0 = np.zeros(3)
+        self._try_half = None  # (reference displacement, lag) when half of retry_travel was reached
+        self._rest_x = np.zeros(3)
+        self._try_travel = 0.0
+        self._try_sag = 0.0
 
     def reset(self, reading: Reading) -> None:
         super().reset(reading)
@@ -526,9 +604,132 @@ class ImpedanceController(TrackingController):
             return None
         return f_opp * self.direction_impulse / self.direction_force
 
+    def _release(self, t: float, resume: bool = True) -> None:
+        """Contact ended: free again, the blend ramps back to the tracking law (the estimate adapts
+        once it is there), the replay resumes (``resume``; a successful retry has resumed it)."""
+        self.contact = FREE
+        self.trying = False
+        self._released_t = t
+        self._after_release, self._moved_since_release = True, 0.0
+        self._dwell_t0 = math.nan
+        self._set_alpha_target(t, 0.0)
+        if resume and self.time_scale is not None:
+            self.time_scale.release("contact", self.pause_time)
+        self.events.append((t, "release"))
+
+    def _toy_explains(self, e) -> bool:
+        """Whether a changed toy could leave the deviation ``e`` of the compliant spring at rest:
+        along gravity (horizontal part within ``release_deviation``) and within the weight the
+        estimate's range allows, ``(m_bar - m_hat) g / K_c`` below the reference (a toy put on) or
+        ``(m_hat - m_lo) g / K_c`` above it (taken off), give or take ``release_deviation``."""
+        tol = self.release_deviation
+        if math.hypot(float(e[0]), float(e[2])) > tol:
+            return False
+        per_m = self._P[K.P_G] / self.K_c[1]  # m of sag per mass unit
+        m_hat = self.m_hat
+        sag = -float(e[1])  # > 0: the grip below the reference, a heavier load
+        return (-(m_hat - self.gamma_lo * self.m_bar) * per_m - tol <= sag
+                <= (self.m_bar - m_hat) * per_m + tol)
+
+    def _retry(self, t: float, h: float, e, xd_d) -> None:
+        """Resume by trying (docs/control.md, "Resume by trying"). Paused in contact, the grip still
+        (within ``retry_still`` of one point) for ``retry_time`` and its deviation one a changed toy
+        could explain (:meth:`_toy_explains`), the replay is resumed over ``retry_ramp`` with the
+        estimate frozen and the compliant law on. If the grip falls behind the moving reference by
+        more than ``retry_lag``, or by more than half the reference's travel over the second half of
+        ``retry_travel`` (still blocked), the replay is held again; if the reference travels
+        ``retry_travel`` and the grip follows, the contact is released, the estimate set
+        from the spring's offset along gravity while following (the load it lacks), and the
+        tracking law takes over once the grip is back at the reference. At most ``max_retries`` in
+        a contact, none that could wind the spring past ``retry_force``; after a failed one the
+        next waits until the grip has moved and is still again, or ``retry_time`` times 2 to the
+        number of failures has passed."""
+        ts = self.time_scale
+        x = self._x
+        ref_speed = math.sqrt(float(xd_d[0]) ** 2 + float(xd_d[1]) ** 2 + float(xd_d[2]) ** 2)
+        if self.trying:
+            step = ref_speed * h
+            self._try_travel += step
+            # the vertical offset, averaged over the last retry_travel / 2 or so of the travel
+            self._try_sag += min(1.0, 2.0 * step / self.retry_travel) * (float(e[1]) - self._try_sag)
+            de = e - self._try_e0
+            moved = (x - e) - self._try_xd0  # the reference's displacement since the retry began
+            dist = float(np.linalg.norm(moved))
+            behind = -float(de @ moved) / dist if dist > 0.0 else 0.0  # the grip left behind, along it
+            if self._try_half is None and dist >= 0.5 * self.retry_travel:
+                self._try_half = (dist, behind)
+            # the grip falls behind as the reference moves on: over the second half of the travel
+            # (a free grip may lag at first, while the drive's stiction lets go, then keeps up)
+            lagging = (self._try_travel >= self.retry_travel and self._try_half is not None
+                       and behind - self._try_half[1] > 0.5 * max(dist - self._try_half[0], 1e-9))
+            if behind > self.retry_lag or lagging or float(np.linalg.norm(de)) > self.retry_travel:
+                self.trying = False  # still blocked: the deviation grows as the reference moves on
+                self._fails += 1
+                self.retries_blocked += 1
+                self._fail_t, self._fail_x, self._rest_for = t, None, 0.0
+                ts.hold("contact", self.pause_time)
+                self.events.append((t, "still blocked"))
+            elif self._try_travel >= self.retry_travel:
+                self._release(t, resume=False)  # the grip follows the reference: free
+                self._set_alpha_target(t, 1.0)  # compliant until the grip is back at the reference
+                self._blend_from = t
+                # moving with the reference, the compliant spring's offset along gravity is the
+                # load the estimate lacks (K_c e_y = -dm g): the estimate starts from it
+                dm = -self._try_sag * self.K_c[1] / self._P[K.P_G]
+                self.gamma_hat = min(1.0, max(self.gamma_lo, self.gamma_hat + dm / self.m_bar))
+                self.events.append((t, f"load {dm * GRAMS_PER_MASS_UNIT:+.1f} g"))
+                # the deviation is the changed toy's sag: the compliant law, not held back by it
+                # (soften) nor reading its pull as an obstacle (the direction test), brings the grip
+                # to the reference before the tracking law takes over and the estimate adapts
+                self._retried = True
+            return
+        if ref_speed >= self.rest_speed or not ts.paused or self._fails >= self.max_retries:
+            self._rest_for = 0.0
+            return
+        if self._rest_for == 0.0 or float(np.linalg.norm(x - self._rest_x)) > self.retry_still:
+            self._rest_x[:] = x  # (again) still from here
+            self._rest_for = h
+            return
+        self._rest_for += h
+        if self._rest_for < self.retry_time:
+            return
+        if self._fails:
+            if self._fail_x is None:  # still after the failed retry: remember where
+                self._fail_x = x.copy()
+            moved = float(np.linalg.norm(x - self._fail_x)) > self.retry_move
+            if not (moved or t - self._fail_t >= self.retry_time * 2.0 ** self._fails):
+                return
+        if not self._toy_explains(e):
+            return
+        dev = math.sqrt(float(e[0]) ** 2 + float(e[1]) ** 2 + float(e[2]) ** 2)
+        if self.K_c[1] * (dev + self.retry_lag) * NEWTON_METRES_PER_COUNT > self.retry_force:
+            return  # a retry that fails winds the spring up by up to retry_lag: bounded here
+        self.trying = True
+        self.retries += 1
+        self._try_e0[:] = e
+        self._try_xd0[:] = x - e
+        self._try_travel, self._try_sag, self._try_half = 0.0, float(e[1]), None
+        ts.release("contact", self.retry_ramp)
+        self.events.append((t, "retry"))
+
     def _update_contact(self, t: float, dev: float, opposing: float = 0.0) -> None:
         if self.contact == FREE and dev <= self.calm_deviation and not self.suspect:
             self._gamma_calm = self.gamma_hat
+        if self._retried and self.contact == FREE:
+            if self._blend_from == self._blend_from and (dev <= self.direction_deviation
+                                                         or t - self._blend_from >= 2.0 * self.release_time):
+                # the compliant law, with the estimate set from the measured load, has brought the grip
+                # back to the reference (or has had its time): hand over to the tracking law
+                self._set_alpha_target(t, 0.0)
+                self._blend_from = math.nan
+            if self.frozen or self._after_release or dev > 0.5 * self.direction_deviation:
+                # released by a retry with the toy's sag still there: the tracking law pulls the
+                # grip back to the reference, and the loop's momentum (and the observer's force, as
+                # the blend changes) reads that pull as a push against the path; the retry has just
+                # shown the grip follows, so the direction test waits until the sag is taken up
+                opposing = 0.0
+            else:
+                self._retried = False
         self.opposing_impulse = opposing
         if self.contact == FREE and self.direction_impulse is not None:
             if not self.suspect and opposing > self.direction_impulse:
@@ -556,6 +757,7 @@ class ImpedanceController(TrackingController):
                 if t - self._dwell_t0 >= self.detect_time:
                     self.contact = CONTACT
                     self.suspect = False
+                    self._fails, self._fail_x, self._rest_for, self._retried = 0, None, 0.0, False
                     self.frozen = True
                     self.gamma_hat = self._gamma_calm  # undo what the obstacle taught it
                     self._dwell_t0 = math.nan
@@ -570,21 +772,17 @@ class ImpedanceController(TrackingController):
                 if self._dwell_t0 != self._dwell_t0:
                     self._dwell_t0 = t
                 if t - self._dwell_t0 >= self.release_time:
-                    self.contact = FREE
-                    self._after_release, self._moved_since_release = True, 0.0
-                    self._dwell_t0 = math.nan
-                    self._set_alpha_target(t, 0.0)
-                    if self.time_scale is not None:
-                        self.time_scale.release("contact", self.pause_time)
-                    self.events.append((t, "release"))
+                    self._release(t)
             else:
                 self._dwell_t0 = math.nan
         self.alpha = self._alpha_from + (self._alpha_to - self._alpha_from) * _smooth(
             (t - self._alpha_t0) / self.blend_time)
-        if self.contact == FREE and self.soften:  # give way already while the deviation grows
+        if self.contact == FREE and self.soften and not self._retried:  # give way while the deviation grows
             e_s = 0.5 * self.contact_deviation
             self.alpha = max(self.alpha, _smooth((dev - e_s) / (self.contact_deviation - e_s)))
-        if self.frozen and self.contact == FREE and self.alpha == 0.0:
+        if (self.frozen and self.contact == FREE and self.alpha == 0.0
+                and not (self._retried and dev > 0.5 * self.direction_deviation
+                         and t - self._released_t < self.resolve_time)):
             self.frozen = False
             self.events.append((t, "adapting"))
 
@@ -628,4 +826,6 @@ class ImpedanceController(TrackingController):
                 if o is not None:
                     opposing, self._observed = o, True
         self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), opposing)
+        if self.contact == CONTACT and self.time_scale is not None and self.retry_time is not None:
+            self._retry(reading.t, h, e, xd_d)
         return self.state.tau

@@ -90,6 +90,13 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
         msg = bound_message(b) if b is not None else None
         if msg:
             rows.append(("estimate at a bound", msg))
+    if m.get("contact_events"):  # the impedance mode (replay --controller impedance)
+        text = str(m["contact_events"])
+        n_try = meta_number(m.get("retries"))
+        if n_try:
+            text += (f" ({int(n_try)} {'retry' if n_try == 1 else 'retries'} to resume, "
+                     f"{int(meta_number(m.get('retries_blocked')) or 0)} still blocked)")
+        rows.append(("contact events", text))
     events = []
     if reason.startswith("safety:"):
         trig = reason[len("safety:"):].strip()
