@@ -263,7 +263,7 @@ def test_noise_monitor_keeps_torque_and_estimate_usable_under_one_tick_noise():
                         c.noise_ticks_estimate)
     # torque change per step, counts RMS: measured 68 with the monitor, about 2,000 without
     assert res[True][0] < 200.0 < res[False][0]
-    assert abs(res[True][1] - 40.0) < 6.0  # measured 37.1 g
+    assert abs(res[True][1] - 40.0) < 6.0  # measured 36.8 g (37.1 with the prediction on the FOAW rates)
     assert 0.7 < res[True][2] < 1.3  # the monitor's estimate of the 1 tick RMS
     assert res[False][2] == 0.0
 
@@ -358,32 +358,55 @@ def test_a_reading_that_is_not_fresh_keeps_the_rate_estimate():
     assert np.linalg.norm(other.state.v) > 0.05  # the same reading taken as fresh: a rate spike (m/s)
 
 
+def _second_half_of_a_noisy_reach(noise, record, **opts):
+    """Per seed (0, 1), the list of ``record(controller)`` after each step of the second half of a
+    3 s reach with a 40 g toy added at 0.5 s and ``noise`` ticks RMS of encoder noise."""
+    out = []
+    for seed in (0, 1):
+        toy = PayloadSchedule.toy(40, 0.5, None)
+        sim = FalconSimulator(SimConfig(noise_ticks=noise), payload=toy, seed=seed)
+        c = make_controller("adaptive", **opts)
+        r = sim.reset(P0)
+        c.reset(r)
+        rec = []
+        for i in range(3000):
+            r = sim.step(c.step(r, *reach(r.t, 3.0)))
+            if i >= 1500:
+                rec.append(record(c))
+        out.append(rec)
+    return out
+
+
 def test_second_order_prediction_filter_cuts_the_prediction_errors_noise():
     # 40 g toy, 0.5 tick RMS encoder noise: the composite term's prediction error (grams) changes
-    # less from one sample to the next through two 20 Hz stages (the default) than through one
-    # 10 Hz stage (same low-frequency lag); measured 1.59 / 0.64 g against 2.35 / 4.77 g RMS on
-    # seeds 0 / 1
+    # less from one sample to the next through two 20 Hz stages than through one 10 Hz stage (same
+    # low-frequency lag), on the FOAW's rates this was measured on; measured 1.59 / 0.64 g against
+    # 2.35 / 4.77 g RMS on seeds 0 / 1
     from falconlfd.units import GRAMS_PER_MASS_UNIT
 
-    def step_noise(**opts):
-        d = []
-        for seed in (0, 1):
-            sim = FalconSimulator(SimConfig(noise_ticks=0.5), payload=PayloadSchedule.toy(40, 0.5, None),
-                                  seed=seed)
-            c = make_controller("adaptive", **opts)
-            r = sim.reset(P0)
-            c.reset(r)
-            eps = []
-            for i in range(3000):
-                r = sim.step(c.step(r, *reach(r.t, 3.0)))
-                if i >= 1500:
-                    F = c._F
-                    eps.append(float(np.sum(c._w * F[3] * (c.m_hat * c._z - c._y))) / float(F[3] @ F[3])
-                               * GRAMS_PER_MASS_UNIT)
-            d.extend(np.diff(eps))
-        return float(np.sqrt(np.mean(np.square(d))))
+    def eps(c):
+        F = c._F
+        return float(np.sum(c._w * F[3] * (c.m_hat * c._z - c._y))) / float(F[3] @ F[3]) * GRAMS_PER_MASS_UNIT
 
-    assert step_noise() < 0.6 * step_noise(prediction_filter_order=1, prediction_filter_hz=10.0)
+    def step_noise(**opts):
+        runs = _second_half_of_a_noisy_reach(0.5, eps, prediction_rates="estimator", **opts)
+        d = [np.diff(e) for e in runs]
+        return float(np.sqrt(np.mean(np.square(np.concatenate(d)))))
+
+    assert step_noise(prediction_filter_hz=20.0) < 0.6 * step_noise(prediction_filter_order=1,
+                                                                    prediction_filter_hz=10.0)
+
+
+def test_difference_rates_in_the_prediction_cut_the_estimates_wander_at_one_tick():
+    # 40 g toy, 1 tick RMS encoder noise, the second half of a 3 s reach: the toy estimate's RMS
+    # error (g) with the prediction on the encoders' difference rates through two 25 Hz stages (the
+    # default) against the FOAW's rates through two 20 Hz stages (before); measured 2.39 against
+    # 5.91 g on seeds 0 and 1 (the FOAW's window and lag, wider on noise, read as grams)
+    def wander(**opts):
+        err = _second_half_of_a_noisy_reach(1.0, lambda c: c.state.payload_g - 40.0, **opts)
+        return float(np.sqrt(np.mean(np.square(np.concatenate(err)))))
+
+    assert wander() < 0.6 * wander(prediction_rates="estimator", prediction_filter_hz=20.0)
 
 
 def test_noise_band_grows_with_the_noise_squared():
@@ -398,3 +421,5 @@ def test_noise_band_grows_with_the_noise_squared():
         assert c.estimator.band / c._band0 == pytest.approx(band)
     with pytest.raises(InputError, match="prediction_filter_order must be 1 or 2"):
         make_controller("adaptive", prediction_filter_order=3)
+    with pytest.raises(InputError, match="prediction_rates must be one of difference, estimator"):
+        make_controller("adaptive", prediction_rates="foaw")

@@ -100,8 +100,15 @@ DEFAULT_COMPOSITE_TIME = 0.2
 DEFAULT_COMPOSITE_GRAMS = 10.0
 #: Cutoff (Hz) of each of the two first-order stages of the low-pass both sides of the torque
 #: prediction go through (DEFAULT_PREDICTION_FILTER_ORDER; one 10 Hz stage until the study's
-#: late-settling cases, docs/control.md).
-DEFAULT_PREDICTION_FILTER_HZ = 20.0
+#: late-settling cases, 20 Hz until the prediction took the encoders' difference rates,
+#: docs/control.md "The prediction's rates").
+DEFAULT_PREDICTION_FILTER_HZ = 25.0
+#: Joint rates the torque prediction uses: "difference", the backward difference of the
+#: encoder angles (linear, half a period late, its noise left to the prediction's filter), or
+#: "estimator", the velocity estimator's (the FOAW: its window and lag change with the motion
+#: and the noise, which the prediction read as grams; docs/control.md).
+DEFAULT_PREDICTION_RATES = "difference"
+_PREDICTION_RATES = ("difference", "estimator")
 #: Stages (1 or 2) of that low-pass.
 DEFAULT_PREDICTION_FILTER_ORDER = 2
 #: Reference speed (m/s) below which the grip is meant to rest and the adaptation holds.
@@ -250,8 +257,10 @@ class TrackingController(_Measured):
     prediction_filter_hz : float
         Cutoff of each stage of the low-pass both sides of the torque prediction go through.
     prediction_filter_order : int
-        Its first-order stages, 1 or 2 (default 2 at 20 Hz each: the same low-frequency lag as
-        one 10 Hz stage, 0.39 of its gain at 100 Hz, 0.2 at 200 Hz). The joint weights keep one.
+        Its first-order stages, 1 or 2 (default 2 at 25 Hz each). The joint weights keep one.
+    prediction_rates : {"difference", "estimator"}
+        The joint rates of the torque prediction: the backward difference of the encoder
+        angles (default) or the velocity estimator's. See :data:`DEFAULT_PREDICTION_RATES`.
     composite_grams : float
         The prediction-error term's gain is ``1 + |error| / composite_grams`` times its
         small-error gain (error in grams of toy; 0: a constant gain).
@@ -297,6 +306,7 @@ class TrackingController(_Measured):
                  prediction_filter_hz: float = DEFAULT_PREDICTION_FILTER_HZ, leakage: float = 0.0,
                  composite_grams: float = DEFAULT_COMPOSITE_GRAMS,
                  prediction_filter_order: int = DEFAULT_PREDICTION_FILTER_ORDER,
+                 prediction_rates: str = DEFAULT_PREDICTION_RATES,
                  rest_speed: float = DEFAULT_REST_SPEED, mass_gain_factor: float = MASS_GAIN_FACTOR,
                  resolve_time: float = DEFAULT_RESOLVE_TIME,
                  law: str = "consistent", dead_zone: float = DEFAULT_DEAD_ZONE, friction: str = "blended",
@@ -344,6 +354,10 @@ class TrackingController(_Measured):
         if prediction_filter_order not in (1, 2):
             raise InputError(f"prediction_filter_order must be 1 or 2, got {prediction_filter_order!r}")
         self.prediction_filter_order = int(prediction_filter_order)
+        if prediction_rates not in _PREDICTION_RATES:
+            raise InputError(f"prediction_rates must be one of {', '.join(_PREDICTION_RATES)}, "
+                             f"got {prediction_rates!r}")
+        self.prediction_rates = prediction_rates
         self.leakage = float(leakage)
         self.composite_grams = float(composite_grams)
         self.torque_limit = float(torque_limit)
@@ -380,6 +394,11 @@ class TrackingController(_Measured):
         self._w = np.zeros(3)
         self._tau_prev = np.zeros(3)
         self._pred_primed = False
+        self._q_prev = np.zeros(3)
+        self._q_prev_ok = False
+        self._qd_d = np.zeros(3)
+        self._v_d = np.zeros(3)
+        self._Jd_d = np.zeros((3, 3))
         self._e = np.empty(3)
         self._s = np.empty(3)
         self._tau = np.empty(3)
@@ -411,6 +430,7 @@ class TrackingController(_Measured):
         self.gamma_hat = self.gamma0
         self._filter_primed = False
         self._pred_primed = False
+        self._q_prev_ok = False
         self._ed_f[:] = 0.0
         self._n_ticks = 0
         self._flicker = _FLICKER_START if self.noise_monitor else 0.0
@@ -471,11 +491,27 @@ class TrackingController(_Measured):
         t1[0], t1[1], t1[2] = t[0], t[1], t[2]
         self._set_band()
 
+    def _prediction_rates(self, h: float):
+        """(qd, v, J_dot) for the torque prediction: the backward difference of the encoder
+        angles over the last period (``prediction_rates="difference"``; the estimator's on the
+        first step and at a singular pose), or the velocity estimator's."""
+        rates = (self.estimator.qd, self._v, self._Jd)
+        if self.prediction_rates == "difference":
+            if self._q_prev_ok:
+                np.subtract(self._q, self._q_prev, out=self._qd_d)
+                self._qd_d /= h
+                if laws.rates(self._qd_d, self._x, self._J, self._v_d, self._Jd_d):
+                    rates = (self._qd_d, self._v_d, self._Jd_d)
+            self._q_prev[:] = self._q
+            self._q_prev_ok = True
+        return rates
+
     def _composite(self, h: float, xd_d, k_eff: float, holding: bool) -> None:
         """The prediction-error term of the composite update (:func:`laws.composite_step`,
         docs/control.md "Noise"), slowed like the tracking term (``k0 / k``)."""
+        qd, v, Jd = self._prediction_rates(h)
         ok, self._pred_primed, self.gamma_hat = laws.composite_step(
-            self._q, self.estimator.qd, self._v, self._J, self._Jd, xd_d, self._P, self.state.tau,
+            self._q, qd, v, self._J, Jd, xd_d, self._P, self.state.tau,
             self.torque_limit, self.prediction_filter_hz, h, self._pred_primed, self.friction_eps, self._F,
             self._z, self._y, self._w, self._tau_prev, self.gamma_hat, self.m_bar, self._k0 / k_eff,
             self.composite_time, self.composite_grams, GRAMS_PER_MASS_UNIT, self.gamma_lo,
