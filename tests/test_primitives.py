@@ -91,8 +91,22 @@ def test_loop_to_a_different_goal_uses_the_smooth_scaling_dmp():
 
 
 def test_a_reach_cannot_be_sent_back_to_its_start(reach):
-    with pytest.raises(InputError, match="cannot be scaled to end where it starts"):
+    with pytest.raises(InputError, match="cannot be scaled to end at or near where it starts"):
         retarget(reach, A, A)
+
+
+def test_a_goal_near_the_start_of_a_reach_is_refused_naming_the_least_distance(reach):
+    """The new-user trial: a goal 7.3 mm from the start of the 107 mm reach was refused as if it
+    were the start itself ("cannot be scaled to end where it starts"); the message now says the
+    least distance allowed, a tenth of the demonstration's extent, and a goal just beyond it works."""
+    extent = float(np.max(np.linalg.norm(reach.x - reach.x[0], axis=1)))
+    least = 0.1 * extent
+    u = (reach.x[-1] - reach.x[0]) / np.linalg.norm(reach.x[-1] - reach.x[0])
+    said = rf"apart, under {least * 1e3:.1f} mm .* at least {least * 1e3:.1f} mm"
+    with pytest.raises(InputError, match=said):
+        retarget(reach, A, A + 0.7 * least * u)
+    r = retarget(reach, A, A + 1.05 * least * u)
+    np.testing.assert_allclose(r.x[-1], A + 1.05 * least * u, atol=1e-9)
 
 
 def test_outside_the_workspace_says_how_far(reach):

@@ -155,3 +155,60 @@ def test_a_lost_heartbeat_at_shutdown_is_not_printed_by_the_workers():
     finally:
         log.filters[:] = before
         signal.signal(signal.SIGINT, sigint)  # _quiet_worker_logs ignores it in a worker
+
+
+def test_a_sigterm_while_the_local_cluster_starts_is_held_then_raised_after_it(tmp_path, monkeypatch):
+    """A SIGTERM in the few seconds of the local cluster's start raised inside distributed's
+    start and left the cluster half made: the CLI said 'interrupted (SIGTERM)', then a traceback
+    at exit ('AssertionError: Status.init' from close_clusters; the new-user trial, 1 in 2 at
+    2.5 s). It is held over the start (SIGINT ignored there, as before, for the workers to
+    inherit) and raised by the handler that was there once the cluster exists, which is then
+    shut down."""
+    import os
+    import signal
+
+    import distributed
+
+    from falconlfd import study
+
+    seen = {}
+
+    class FakeCluster:
+        def __init__(self, **kw):
+            seen["sigint in start"] = signal.getsignal(signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)  # arrives while the cluster starts
+            seen["still starting"] = True
+
+        def close(self, timeout=None):
+            seen["cluster closed"] = True
+
+    class FakeClient:
+        def __init__(self, cluster):
+            pass
+
+        def run(self, fn):
+            pass
+
+        def submit(self, *a, **kw):
+            raise AssertionError("no case is submitted after the held SIGTERM")
+
+        def close(self):
+            seen["client closed"] = True
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt("signal SIGTERM")
+
+    monkeypatch.setattr(distributed, "LocalCluster", FakeCluster)
+    monkeypatch.setattr(distributed, "Client", FakeClient)
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        grid = StudyGrid(toys=(40.0,), mismatch=(1.0,), noise=(0.0,), seeds=(0,), plants=("sim",),
+                         identified=(False,))
+        with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+            run_study(grid, tmp_path / "s", workers=1, plots=False)
+        assert signal.getsignal(signal.SIGTERM) is on_term  # the handler is back
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert seen == {"sigint in start": signal.SIG_IGN, "still starting": True, "client closed": True,
+                    "cluster closed": True}
+    assert study._holding_signals(lambda: 7) == (7, None)

@@ -237,6 +237,35 @@ def _ignoring_sigint(start):
         signal.signal(signal.SIGINT, old)
 
 
+def _holding_signals(start):
+    """``start()`` with SIGINT ignored and SIGTERM and SIGHUP held: return ``(result, signum)``,
+    ``signum`` the first SIGTERM or SIGHUP that came meanwhile (or None), for the caller to raise
+    again (:func:`signal.raise_signal`: the handler that was there, the CLI's clean exit) once it
+    can shut down what ``start`` made. Used to start the local cluster: its worker processes
+    inherit the ignored SIGINT (a terminal's Ctrl-C goes to the whole process group; they died
+    mid-start with pages of tracebacks), so a Ctrl-C in the few seconds of the start is not seen
+    (press it again). A SIGTERM there raised inside the cluster's start and left it half made: a
+    traceback at exit (``AssertionError: Status.init`` from distributed's ``close_clusters``).
+    SIGTERM is held by a handler, not blocked (the processes started meanwhile get the default
+    handler, as before; the nannies stop their workers with it). A signal ignored already stays
+    ignored. From the main thread only (else ``start()`` as it is)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return start(), None
+    held: list[int] = []
+    sigs = [s for s in (getattr(signal, n, None) for n in ("SIGTERM", "SIGHUP"))
+            if s is not None and signal.getsignal(s) is not signal.SIG_IGN]
+    old = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in sigs}
+    try:
+        result = _ignoring_sigint(start)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return result, (held[0] if held else None)
+
+
 class _NoHeartbeatLossAtShutdown:
     """Logging filter for a local worker: drops the error (with a page of traceback) a worker
     logs when its heartbeat finds the scheduler gone. The study closes the scheduler as it ends
@@ -325,11 +354,16 @@ def run_study(grid: StudyGrid, out: str | pathlib.Path, *, scheduler: str | None
             # a terminal's Ctrl-C goes to the whole process group: workers spawned while SIGINT
             # is ignored inherit that (they died mid-case with pages of tracebacks); one pressed
             # in the few seconds of the start is not seen (press it again), one later is this
-            # process's alone, and its shutdown is quiet
-            cluster, client = _ignoring_sigint(start)
+            # process's alone, and its shutdown is quiet; a SIGTERM in the start is held and
+            # raised once the cluster exists, inside the try that shuts it down
+            (cluster, client), held = _holding_signals(start)
         else:
-            client = Client(scheduler)
+            client, held = Client(scheduler), None
         try:
+            if held is not None:
+                import signal
+
+                signal.raise_signal(held)  # the handler that was there (the CLI's: KeyboardInterrupt)
             idents: dict[str, Any] = {}
             for c in todo:
                 if c.identified and c.plant_key not in idents:

@@ -188,10 +188,13 @@ def retarget(traj: Trajectory, start, goal, *, duration: float | None = None,
                             "dmp": "movement_primitives.DMP"}
     if not loop:
         if float(np.linalg.norm(dn)) < LOOP_FRACTION * extent:
+            least = LOOP_FRACTION * extent * 1e3  # a nearer goal was refused without saying so
             raise InputError(
-                f"start and goal are {np.linalg.norm(dn) * 1e3:.1f} mm apart, but the demonstration is a "
-                f"reach of {np.linalg.norm(d) * 1e3:.1f} mm: a reach cannot be scaled to end where it "
-                "starts; demonstrate a pick-and-return loop for that, or choose a goal away from the start")
+                f"start and goal are {np.linalg.norm(dn) * 1e3:.1f} mm apart, under {least:.1f} mm (a tenth "
+                f"of the demonstration's extent, {extent * 1e3:.1f} mm): the demonstration is a reach of "
+                f"{np.linalg.norm(d) * 1e3:.1f} mm, which cannot be scaled to end at or near where it "
+                "starts; demonstrate a pick-and-return loop for that, or choose a goal at least "
+                f"{least:.1f} mm from the start")
         Yr = _rollout(T, Y, y0, g, nw)
         scale = float(np.linalg.norm(dn) / np.linalg.norm(d))
         R = rotation_between(d, dn)
