@@ -258,14 +258,23 @@ def test_a_first_add_that_fails_on_a_full_disk_leaves_no_library(files, small_fs
 @pytest.mark.parametrize("error, said", [("KeyboardInterrupt: ", "interrupted (Ctrl-C)"),
                                          ("KeyboardInterrupt: signal SIGTERM", "interrupted (SIGTERM)")])
 def test_show_of_an_interrupted_run_log_names_the_signal(files, tmp_path, capsys, error, said):
-    """It read 'interrupted (KeyboardInterrupt: )' after a Ctrl-C."""
+    """It read 'interrupted (KeyboardInterrupt: )' after a Ctrl-C; and the row the interruption
+    cut short is the 'interrupted cycle', not a 'failed cycle' (the new-user trial)."""
     log = RunLog.load(files / "run.h5")
-    log.meta.update(stop_reason="interrupted", error=error)
+    log.meta.update(stop_reason="interrupted", error=error, failed_cycle=log.n - 1)
     log.save(tmp_path / "i.h5")
     code, out, err = run(capsys, "show", tmp_path / "i.h5")
     assert code == 0, err
     row = " ".join(next(ln for ln in out.splitlines() if "ended" in ln).replace("│", " ").split())
     assert row == f"ended {said}", row
+    rows = [" ".join(ln.replace("│", " ").split()) for ln in out.splitlines()]
+    assert f"interrupted cycle row {log.n - 1} (kept in the log)" in rows and "failed cycle" not in out, out
+    log.meta.update(stop_reason="device", error="PlantError: the Falcon stopped answering")
+    log.save(tmp_path / "f.h5")
+    code, out, err = run(capsys, "show", tmp_path / "f.h5")
+    rows = [" ".join(ln.replace("│", " ").split()) for ln in out.splitlines()]
+    assert code == 0 and f"failed cycle row {log.n - 1} (kept in the log)" in rows, out
+    assert "interrupted cycle" not in out, out
 
 
 @pytest.fixture

@@ -131,8 +131,10 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
             rows.append(("timing", f"compute p50 {st['compute_p50'] * 1e6:.0f} us per cycle"))
     if "link_exchanges" in m or (n and (st.get("retries", 0) or st.get("stale", 0) or st.get("lost", 0))):
         rows.append(("link", link_line(log)))
-    if m.get("failed_cycle") is not None:
-        rows.append(("failed cycle", f"row {int(m['failed_cycle'])} (kept in the log)"))
+    if m.get("failed_cycle") is not None:  # an interruption is no failure (it read 'failed cycle')
+        stopped = str(m.get("error", "")).startswith("KeyboardInterrupt")
+        rows.append(("interrupted cycle" if stopped else "failed cycle",
+                     f"row {int(m['failed_cycle'])} (kept in the log)"))
     return rows
 
 
