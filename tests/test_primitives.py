@@ -1,5 +1,7 @@
 """Retargeting (DMP), task distributions (ProMP), speed scaling: against known truth."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -107,6 +109,22 @@ def test_a_goal_near_the_start_of_a_reach_is_refused_naming_the_least_distance(r
         retarget(reach, A, A + 0.7 * least * u)
     r = retarget(reach, A, A + 1.05 * least * u)
     np.testing.assert_allclose(r.x[-1], A + 1.05 * least * u, atol=1e-9)
+
+
+def test_a_duration_too_short_is_refused_naming_the_shortest_allowed(reach):
+    """The new-user trial: 'retarget --duration 0.2' said 'speed factor 31.755 would reach 0.499
+    m/s ... the largest factor allowed for this task is 19.1', a factor never asked for; the error
+    now names the duration and the shortest one allowed, which then passes."""
+    goal = A + [0.03, 0.03, 0.03]
+    with pytest.raises(OutsideLimitsError, match=r"duration 0\.05 s would reach .* shortest duration "
+                                                 r"allowed for this movement is (\d\.\d{3}) s") as info:
+        retarget(reach, A, goal, duration=0.05)
+    assert "factor" not in str(info.value)
+    shortest = float(re.search(r"is (\d\.\d{3}) s", str(info.value)).group(1))
+    r = retarget(reach, A, goal, duration=shortest)
+    assert r.peak_speed <= 0.3 and abs(r.duration - shortest) < 1e-9
+    with pytest.raises(OutsideLimitsError, match="shortest duration"):
+        retarget(reach, A, goal, duration=shortest - 0.002)
 
 
 def test_outside_the_workspace_says_how_far(reach):
