@@ -64,6 +64,28 @@ def test_record_writes_the_demonstration(recorded):
     assert log.meta["mode"] == "record" and log.meta["stop_reason"] == "button"
 
 
+def test_replay_with_a_toy_there_from_the_start(recorded, capsys):
+    """'--payload 40g,-40g@1': the toy is in the holder from the start (the approach carries it and
+    the estimate learns it there), then taken off (the new-user trial could not say it: '-40g@1'
+    alone is refused, and '+40g@0' puts it on only as the trajectory starts)."""
+    out = recorded / "run_initial.h5"
+    code, text, err = run(capsys, "replay", str(recorded / "traj.h5"), "--payload", "40g,-40g@1", "-o",
+                          str(out))
+    assert code == 0, text + err
+    log = RunLog.load(out)
+    from falconlfd.units import GRAMS_PER_MASS_UNIT
+
+    grams = log.truth_payload * GRAMS_PER_MASS_UNIT
+    s = log.start_index
+    assert grams[0] == pytest.approx(40.0) and grams[s] == pytest.approx(40.0) and grams[log.n - 1] == 0.0
+    assert 30.0 < log.payload_estimate_g[s] < 50.0  # learnt over the approach
+    assert abs(log.payload_estimate_g[log.n - 1]) < 5.0
+    assert log.meta["payload"] == "40 g from the start, -40 g at 1 s"
+    code, _, err = run(capsys, "replay", str(recorded / "traj.h5"), "--payload", "-40g@1", "-o",
+                       str(recorded / "x.h5"))
+    assert code == 2 and "'40g,-40g@4.5'" in err, err
+
+
 def test_replay_emulated_with_payload_and_figures(recorded, capsys):
     out = recorded / "run.h5"
     code, text, _ = run(capsys, "replay", str(recorded / "traj.h5"), "--device", "emulated", "--controller",

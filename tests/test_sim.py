@@ -157,6 +157,18 @@ def test_payload_schedule():
         PayloadSchedule(((2.0, 1.0), (1.0, -1.0)))
     with pytest.raises(InputError, match="would become negative"):
         PayloadSchedule.parse("-10g@1")
+    # a first entry without a time: the toy there from the start (the new-user trial's '-40g@4.5
+    # with a toy on from the start' had no way to be said)
+    s0 = PayloadSchedule.parse("40g,-40g@4.5")
+    assert s0(-1e9) == pytest.approx(400.0) and s0(4.4) == pytest.approx(400.0)
+    assert s0(5.0) == pytest.approx(0.0)
+    assert s0.describe() == "40 g from the start, -40 g at 4.5 s"
+    assert PayloadSchedule.parse("40g").initial == pytest.approx(400.0)
+    for bad in ("+20g@1,40g", "-40g", "40g,20g"):  # only first, only a toy put on
+        with pytest.raises(InputError, match="cannot read"):
+            PayloadSchedule.parse(bad)
+    with pytest.raises(InputError, match="would become negative"):
+        PayloadSchedule.parse("40g,-80g@1")
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -105,18 +105,25 @@ class PayloadSchedule:
 
     @classmethod
     def parse(cls, text: str, ramp: float = 0.0) -> PayloadSchedule:
-        """Parse ``"+40g@1.5,-40g@5"`` (grams at seconds); ``"none"`` or ``""`` is no payload."""
+        """Parse ``"+40g@1.5,-40g@5"`` (grams at seconds); ``"none"`` or ``""`` is no payload. A
+        first entry without a time, ``"40g,-40g@4.5"``, is the toy there from the start
+        (``initial``: in the holder before the run, so a replay's approach carries it too)."""
         text = text.strip()
         if text.lower() in ("", "none", "0"):
             return cls(ramp=ramp)
         events = []
-        for part in text.split(","):
-            m = re.fullmatch(r"\s*([+-]?\d+(?:\.\d*)?)\s*g\s*@\s*(\d+(?:\.\d*)?)\s*s?\s*", part)
-            if not m:
+        initial = 0.0
+        for i, part in enumerate(text.split(",")):
+            m = re.fullmatch(r"\s*([+-]?\d+(?:\.\d*)?)\s*g\s*(?:@\s*(\d+(?:\.\d*)?)\s*s?)?\s*", part)
+            if not m or (m.group(2) is None and (i > 0 or float(m.group(1)) < 0)):
                 raise InputError(f"payload schedule {text!r}: cannot read {part!r}; expected entries "
-                                 "like '+40g@1.5' (grams at seconds) separated by commas")
-            events.append((float(m.group(2)), float(m.group(1)) / GRAMS_PER_MASS_UNIT))
-        return cls(tuple(sorted(events)), ramp=ramp)
+                                 "like '+40g@1.5' (grams at seconds) separated by commas, the first one "
+                                 "may be a toy there from the start ('40g')")
+            if m.group(2) is None:
+                initial = float(m.group(1)) / GRAMS_PER_MASS_UNIT
+            else:
+                events.append((float(m.group(2)), float(m.group(1)) / GRAMS_PER_MASS_UNIT))
+        return cls(tuple(sorted(events)), ramp=ramp, initial=initial)
 
     def __call__(self, t: float) -> float:
         """Payload (mass units) at time ``t``."""
@@ -129,9 +136,10 @@ class PayloadSchedule:
         return level
 
     def describe(self) -> str:
-        if not self.events:
+        first = [f"{self.initial * GRAMS_PER_MASS_UNIT:.4g} g from the start"] if self.initial else []
+        if not self.events and not first:
             return "no payload"
-        return ", ".join(f"{dm * GRAMS_PER_MASS_UNIT:+.4g} g at {t:g} s" for t, dm in self.events)
+        return ", ".join(first + [f"{dm * GRAMS_PER_MASS_UNIT:+.4g} g at {t:g} s" for t, dm in self.events])
 
 
 # --------------------------------------------------------------------------------------

@@ -283,16 +283,21 @@ def _parse_payload(text: str, run_end: float):
         level, bad = 0.0, None
         for part in text.split(","):  # say it in grams, as typed
             g, _, at = part.strip().partition("g@")
+            g = g.removesuffix("g")  # a toy there from the start: '40g'
             with contextlib.suppress(ValueError):
                 level += float(g)
                 if level < 0 and bad is None:
                     bad = (level, at)
         if bad is not None:
             raise InputError(f"--payload {text!r}: the payload would become negative ({bad[0]:+g} g at "
-                             f"{bad[1]} s): remove only what was added") from None
+                             f"{bad[1]} s): remove only what was added (a toy there from the start: "
+                             "'40g,-40g@4.5')") from None
         msg = str(exc)
         raise InputError(msg.replace("payload schedule", "--payload", 1) if msg.startswith("payload schedule")
                          else f"--payload {text!r}: {msg}") from None
+    if abs(sched.initial * GRAMS_PER_MASS_UNIT) > PAYLOAD_CAP_G:
+        g0 = sched.initial * GRAMS_PER_MASS_UNIT
+        raise InputError(f"--payload {g0:g}g: {g0:g} g is above the cap of {PAYLOAD_CAP_G:g} g")
     for t, dm in sched.events:
         grams = dm * GRAMS_PER_MASS_UNIT
         _check_time("--payload", f"{grams:+g}g@{t:g}", t, run_end, "the trajectory's start")
@@ -509,7 +514,9 @@ def replay(
     = ReplayController.adaptive,
     payload: Annotated[str, typer.Option(
         help="emulated/sim/mujoco: payload schedule, grams at seconds from the trajectory start, "
-             f"comma-separated, e.g. '+40g@1.5,-40g@5' (each within the run, at most {PAYLOAD_CAP_G:g} g).")]
+             f"comma-separated, e.g. '+40g@1.5,-40g@5' (each within the run, at most {PAYLOAD_CAP_G:g} g); "
+             "a first entry without a time is a toy in the holder from the start (the approach too): "
+             "'40g,-40g@4.5'.")]
     = "none",
     output: Annotated[pathlib.Path | None, typer.Option("-o", "--output",
                       help="Run log to write (default: TRAJECTORY with suffix .run.h5).")] = None,
