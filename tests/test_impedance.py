@@ -566,3 +566,45 @@ def test_a_hand_that_keeps_holding_is_not_taken_for_a_toy(ceiling_reach):
     assert np.max(np.abs(m[after] - m_before)) < 0.1 * m_before
     F = np.array([np.linalg.norm(hand.force(t[i], log.truth_x[i], log.truth_v[i])) for i in range(log.n)])
     assert F.max() < 2.0
+
+
+@pytest.mark.parametrize("plant_kind", ["sim", "mujoco"])
+def test_an_obstacle_met_during_the_approach_pauses_the_approach(plant_kind):
+    """The new-user trial: a floor across the approach (the grip starts at the middle of the
+    workspace, the trajectory at (5, -52, 108) mm). The approach's reference ran on in fixed
+    steps past the blocked grip: 20.8 mm behind it, 2.73 N on the floor, and a 20 mm jump at
+    166 mm/s when the floor went (sim and MuJoCo alike). The approach runs on the time scale
+    now, so a contact pauses it as it pauses the trajectory."""
+    from falconlfd.experiment import Scenario, _demonstrate
+    from falconlfd.obstacles import HandWall
+
+    if plant_kind == "mujoco":
+        pytest.importorskip("mujoco")
+        from falconlfd.mujoco_plant import MujocoFalcon as Plant
+    else:
+        Plant = FalconSimulator
+    _, _, traj = _demonstrate(Scenario())
+    floor = HandWall(Wall(point=(0.0, -0.03, 0.11), normal=(0.0, 1.0, 0.0)), 1.5)
+    ts = TimeScale(tau0=float(traj.t[0]))
+    ctl = ImpedanceController.for_task(traj, time_scale=ts)
+    log = run_replay(Plant(f_ext=floor), ctl, traj, time_scale=ts)
+    assert log.meta["stop_reason"] == "completed"
+    n, k0 = log.n, log.start_index
+    t = log.plant_t[:n]
+    assert floor.touched_at is not None and floor.touched_at < t[k0]  # met during the approach
+    contacts = [tc for tc, e in ctl.events if e == "contact"]
+    assert contacts and contacts[0] - floor.touched_at < 0.2
+    held = (t >= floor.touched_at) & (t < floor.touched_at + floor.hold)
+    F = [np.linalg.norm(floor.wall.force(t[k], log.truth_x[k], log.truth_v[k])) for k in np.flatnonzero(held)]
+    assert max(F) < 2.0  # the target (was 2.73 N)
+    e = np.linalg.norm(log.x_d[:n] - log.truth_x[:n], axis=1)
+    assert e.max() < 8e-3  # the reference waits for the grip (was 20.8 mm)
+    # no jump when the floor goes: the grip's speed (over 10 ms) stays within twice the approach's
+    # planned peak, 1.875 gap / T, the task's own peak speed in the impedance mode (it reached
+    # 166 mm/s; now 39-40 mm/s, the spring's catch-up after the release, against 28.7 planned)
+    gap = float(np.linalg.norm(traj.start - np.asarray(eval(log.meta["p0"]))))
+    v_plan = 1.875 * gap / log.meta["approach"]
+    speed = np.linalg.norm(log.truth_x[10:n] - log.truth_x[:n - 10], axis=1) / (10 * log.dt)
+    assert speed.max() < 2.0 * v_plan, (speed.max(), v_plan)
+    assert np.all(np.diff(log.t[:n]) >= -1e-12)  # tau never runs back
+    np.testing.assert_allclose(log.x_d[n - 1], traj.end, atol=1e-9)

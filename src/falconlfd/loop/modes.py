@@ -44,6 +44,8 @@ MAX_START_GAP = 0.005
 APPROACH_SPEED = 0.15
 #: Shortest automatic approach (s).
 MIN_APPROACH = 0.5
+#: Slowest automatic approach peak (m/s) when it follows the task's own peak speed.
+MIN_TASK_APPROACH_SPEED = 0.01
 
 
 def approach_duration(gap: float, speed: float) -> float:
@@ -52,9 +54,17 @@ def approach_duration(gap: float, speed: float) -> float:
     return 1.875 * gap / speed
 
 
-def _approach_speed(plant) -> float:
+def _approach_speed(plant, controller=None) -> float:
+    """Peak speed of an automatic approach: :data:`APPROACH_SPEED`, at most half the safety
+    layer's speed limit, and at most the task's own peak speed when the controller was designed
+    for it (the impedance mode's ``task["peak_speed"]``: its contact stiffness bounds the force
+    at that speed; an obstacle met by a faster approach was pushed at 2.7 N, over the 2 N target)."""
     limit = getattr(getattr(plant, "limits", None), "speed", None)
-    return APPROACH_SPEED if limit is None else min(APPROACH_SPEED, 0.5 * float(limit))
+    speed = APPROACH_SPEED if limit is None else min(APPROACH_SPEED, 0.5 * float(limit))
+    task = getattr(controller, "task", None)
+    if isinstance(task, dict) and task.get("peak_speed"):
+        speed = min(speed, max(float(task["peak_speed"]), MIN_TASK_APPROACH_SPEED))
+    return speed
 
 
 # --------------------------------------------------------------------------------------
@@ -100,10 +110,14 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
         Replay through this clock (:class:`falconlfd.timescale.TimeScale`): each trajectory
         row advances it by ``dt`` and takes the reference at its ``tau`` by the chain rule,
         so whoever holds it (a play mode, the impedance controller) pauses and resumes the
-        replay. The trajectory phase ends when ``tau`` reaches the trajectory's end. Its
-        ``tau`` is set to ``trajectory.t[0]`` when the trajectory phase begins.
+        replay. The approach runs on it too (its ``tau`` starts the approach's duration before
+        ``trajectory.t[0]``), so a contact during the approach pauses the approach instead of
+        letting its reference run on past a blocked grip; the trajectory phase begins on the
+        row where ``tau`` reaches ``trajectory.t[0]`` (``log.start_index``) and ends when it
+        reaches the trajectory's end.
     max_duration : float, optional
-        With ``time_scale``: the longest the trajectory phase may last (s) before the run
+        With ``time_scale``: the longest the trajectory phase may last (s; beyond the approach's
+        planned duration, which a paused approach may overrun into it) before the run
         stops with ``meta["stop_reason"] == "time limit"``; default ``10 * duration / rate +
         60``.
     clock : Clock or callable, optional
@@ -185,7 +199,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                     f"an approach the controller would jump there (limit {MAX_START_GAP * 1e3:.0f} mm): "
                     "replay with an approach (for example 2 s: --approach 2)")
             if (approach is None and gap > MAX_START_GAP) or approach:
-                need = approach_duration(gap, _approach_speed(plant))
+                need = approach_duration(gap, _approach_speed(plant, controller))
                 asked = approach if approach else MIN_APPROACH
                 if need > asked:
                     if approach:
@@ -198,6 +212,11 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                 log.meta["approach"] = n_app * dt
             tau = None
             k_end = -1  # time-scaled: the row at which tau reached the end
+            t_app0 = t_start - n_app * dt  # time-scaled: tau at the approach's start
+            if time_scale is not None and n_app:
+                # time-scaled, the approach runs on tau as well (a contact during it pauses it):
+                # the trajectory's first row is the one where tau reaches t_start
+                log.start_index = n
             link.mark()  # counts of the reset and homing are not the run's
             wall0 = pacer.start()
             prev = now = wall0
@@ -207,13 +226,13 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                     now = wall0
                 else:
                     now = pacer.wait()
-                    leds = LED_BLUE if k < n_app else LED_GREEN
+                    leds = LED_BLUE if k < log.start_index else LED_GREEN
                     stepped = False
                     r = plant.step(tau, leds)
                     stepped = True
                 link.row(log, k)
                 # reference at this row's time
-                if k < n_app:
+                if k < n_app and time_scale is None:
                     t_k = t_start - (n_app - k) * dt
                     minimum_jerk(p0, p_goal, n_app * dt, k * dt, ref)
                     x_d, xd_d, xdd_d = ref
@@ -222,12 +241,27 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                     t_k = t_start + (k - n_app) * dt
                     x_d, xd_d, xdd_d = trajectory.reference(t_k)
                     log.phase[k] = PHASE_TRAJECTORY if k < n_app + n_traj else PHASE_SETTLE
-                else:  # time-scaled: rows until tau reaches the end, then the settle rows
-                    if k == n_app:
-                        time_scale.tau = t_start
+                else:  # time-scaled: the approach's rows and the trajectory's until tau reaches
+                    # the end, then the settle rows
+                    if k == 0:
+                        time_scale.tau = t_app0
                     elif k_end < 0:
                         time_scale.advance(dt)
-                    if k_end < 0:
+                    if k_end < 0 and k < log.start_index and time_scale.tau < t_start - 1e-9:
+                        t_k = time_scale.tau
+                        minimum_jerk(p0, p_goal, n_app * dt, t_k - t_app0, ref)
+                        sig, sig_d = time_scale.sigma, time_scale.sigma_dot  # the chain rule, as
+                        v_a, a_a = ref[1], ref[2]  # TimeScale.reference does, in place
+                        for i in range(3):
+                            a_a[i] = a_a[i] * (sig * sig) + v_a[i] * sig_d
+                        v_a *= sig
+                        x_d, xd_d, xdd_d = ref
+                        log.phase[k] = PHASE_APPROACH
+                    elif k_end < 0:
+                        if k < log.start_index:  # the first row of the trajectory (tau exactly
+                            log.start_index = k  # t_start when it arrives unpaused, as it was)
+                            if time_scale.tau < t_start + 1e-9:
+                                time_scale.tau = t_start
                         t_k = min(time_scale.tau, t_end)
                         x_d, xd_d, xdd_d = time_scale.reference(trajectory)
                         log.phase[k] = PHASE_TRAJECTORY
@@ -260,7 +294,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
             if started:  # a cycle had begun: keep its row (the watchdog's gap)
                 _fail_cycle(log, k, now, prev, pacer, link,
                             r if stepped else getattr(plant, "last_reading", None),
-                            PHASE_APPROACH if k < n_app else PHASE_TRAJECTORY)
+                            PHASE_APPROACH if k < log.start_index else PHASE_TRAJECTORY)
             raise
         finally:
             with _signals_deferred() as noted:  # a second signal must not cut the exit path short
