@@ -32,7 +32,10 @@ from falconlfd.trajectory import minimum_jerk_trajectory
 
 TRAJ = minimum_jerk_trajectory(np.array([0.005, -0.052, 0.108]), np.array([0.0, 0.05, 0.14]), 6.2)
 CEILING = Wall(point=(0.0, 0.02, 0.13), normal=(0.0, -1.0, 0.0))
-APPROACH = 2.0
+# the approach (s): at least what the impedance mode's own approach takes from the simulator's
+# start to TRAJ's (3.42 s: it peaks at the task's speed), so that it is not lengthened and the
+# hand below engages where the reference is 3.0 s into the trajectory
+APPROACH = 4.0
 PAYLOADS = (("+40g@4.5", 40.0), ("+20g@4.5", 20.0), ("+40g@1.5,-40g@5", 0.0), ("+10g@4.5", 10.0),
             ("none", 0.0))
 
@@ -54,6 +57,8 @@ def run(kind, payload, obstacle, max_duration):
 
     log = run_replay(plant, ctl, TRAJ, approach=APPROACH, settle=0.5, on_cycle=on_cycle, time_scale=ts,
                      max_duration=max_duration)
+    if log.meta.get("approach_lengthened_from") is not None:  # the hand's time assumes APPROACH
+        raise SystemExit(f"the approach took {log.meta['approach']:.3f} s, over APPROACH = {APPROACH} s")
     n = log.n
     t = log.plant_t[:n]
     force = obstacle.force if isinstance(obstacle, HeldPoint) else obstacle.wall.force
