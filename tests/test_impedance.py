@@ -608,3 +608,27 @@ def test_an_obstacle_met_during_the_approach_pauses_the_approach(plant_kind):
     assert speed.max() < 2.0 * v_plan, (speed.max(), v_plan)
     assert np.all(np.diff(log.t[:n]) >= -1e-12)  # tau never runs back
     np.testing.assert_allclose(log.x_d[n - 1], traj.end, atol=1e-9)
+
+
+def test_cli_a_floor_across_the_approach_is_reported_as_a_paused_approach(tmp_path, capsys):
+    """The trial of the approach fix: `show` gave the approach's rows, pause included (4.713 s),
+    beside replay's 3.032 s, and said it was lengthened "for the speed limit"."""
+    from falconlfd.cli import main
+    from falconlfd.experiment import Scenario, _demonstrate
+    from falconlfd.storage import save_trajectory
+
+    _, _, traj = _demonstrate(Scenario())
+    p = save_trajectory(traj, tmp_path / "traj.h5")
+    log = tmp_path / "r.h5"
+    code = main(["replay", str(p), "--controller", "impedance", "--wall", "0,-0.03,0.11:0,1,0", "--no-status",
+                 "-o", str(log)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "approach lengthened from 2 s to 3.4" in out and "contact at" in out and "release at" in out
+    assert main(["show", str(log)]) == 0
+    import re
+
+    text = re.sub(r"[│┃\s]+", " ", capsys.readouterr().out)  # the table's wrapped cells, as one line
+    row = text[text.index("approach 3.4"):][:160]
+    assert "from 52.3 mm away (lengthened from 2 s for a gentle speed); " in row, row
+    assert re.search(r"; [4-9]\.\d{3} s with its pauses", row), row

@@ -525,8 +525,9 @@ def replay(
         help="Directory of the figures (default: beside the run log).")] = None,
     approach: Annotated[float, typer.Option(
         help=f"Seconds to move from the grip to the start {caps(0, TIME_CAP, 's')}; lengthened when the "
-             "distance needs it (peak speed at most 0.15 m/s or half --speed-limit); 0: no approach, "
-             "and a start more than 5 mm from the grip is refused.",
+             "distance needs it (peak speed at most 0.15 m/s or half --speed-limit; with --controller "
+             "impedance at most the trajectory's own peak speed, and a contact pauses it); 0: no "
+             "approach, and a start more than 5 mm from the grip is refused.",
         callback=bounded(0.0, TIME_CAP, "s"))] = 2.0,
     settle: Annotated[float, typer.Option(help=f"Seconds holding the end {caps(0, TIME_CAP, 's')}.",
                                           callback=bounded(0.0, TIME_CAP, "s"))] = 0.5,

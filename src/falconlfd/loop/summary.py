@@ -62,10 +62,19 @@ def run_log_summary(log: RunLog) -> list[tuple[str, str]]:
     if m.get("mode") == "replay":
         n_app = int(log.rows(PHASE_APPROACH).sum())
         gap = meta_number(m.get("start_gap"))
-        app = f"{n_app * log.dt:.3f} s" + (f" from {gap * 1e3:.1f} mm away" if gap is not None else "")
+        planned = meta_number(m.get("approach"))
+        spent = n_app * log.dt
+        # the planned approach (what replay printed); a time-scaled approach paused in contact
+        # spends longer, said apart
+        app = f"{planned if planned is not None else spent:.3f} s"
+        app += f" from {gap * 1e3:.1f} mm away" if gap is not None else ""
         asked = meta_number(m.get("approach_lengthened_from"))
         if asked is not None:
-            app += f" (lengthened from {asked:g} s for the speed limit)"
+            app += f" (lengthened from {asked:g} s for a gentle speed)"
+        if planned is not None and spent > planned + 2.5 * log.dt:
+            app += f"; {spent:.3f} s with its pauses"
+        elif planned is not None and spent < planned - 2.5 * log.dt:
+            app += f"; {spent:.3f} s of it run"
         rows.append(("approach", app))
     if m.get("mode") == "record" and m.get("samples") is not None:
         rows.append(("samples recorded", str(m["samples"])))
