@@ -602,7 +602,9 @@ def test_an_obstacle_met_during_the_approach_pauses_the_approach(plant_kind):
     # no jump when the floor goes: the grip's speed (over 10 ms) stays within twice the approach's
     # planned peak, 1.875 gap / T, the task's own peak speed in the impedance mode (it reached
     # 166 mm/s; now 39-40 mm/s, the spring's catch-up after the release, against 28.7 planned)
-    gap = float(np.linalg.norm(traj.start - np.asarray(eval(log.meta["p0"]))))
+    import ast
+
+    gap = float(np.linalg.norm(traj.start - np.asarray(ast.literal_eval(log.meta["p0"]))))
     v_plan = 1.875 * gap / log.meta["approach"]
     speed = np.linalg.norm(log.truth_x[10:n] - log.truth_x[:n - 10], axis=1) / (10 * log.dt)
     assert speed.max() < 2.0 * v_plan, (speed.max(), v_plan)

@@ -221,6 +221,15 @@ class TimeScale:
         s = self.sigma
         return x, xd * s, xdd * (s * s) + xd * self.sigma_dot
 
+    def scale_in_place(self, xd: np.ndarray, xdd: np.ndarray) -> None:
+        """The chain rule of :meth:`reference` applied in place to a path's derivatives at
+        ``tau``, :math:`x_d'` and :math:`x_d''` (3-vectors the caller owns): no temporary arrays,
+        for the loop's cycle (the replay's approach)."""
+        s, sd = self.sigma, self.sigma_dot
+        for i in range(3):
+            xdd[i] = xdd[i] * (s * s) + xd[i] * sd
+            xd[i] *= s
+
     def jerk(self, trajectory) -> np.ndarray:
         """The reference's jerk at ``tau`` (m/s^3), from the trajectory's own jerk by finite
         differences of its acceleration (:math:`\\dddot x = x_d^{(3)}\\sigma^3 + 3x_d^{(2)}\\sigma\\dot\\sigma

@@ -635,13 +635,12 @@ def replay(
 
         # the simulated grip rests at HOME: inside the wall its spring would fling it at the first
         # cycle (a wall that the approach or the path meets later is what it is for)
-        for what, p in (("the grip rests (at home) and starts", HOME),):
-            depth = float(np.dot(np.asarray(w.point) - np.asarray(p, dtype=float), w.normal))
-            if depth > -1e-4:  # behind the wall, or on it
-                where = (f"{depth * 1e3:.1f} mm behind the wall" if depth > 1e-4 else "on the wall")
-                raise InputError(f"--wall {wall!r}: {what} {where} (the normal points to the free side): "
-                                 "the replay could not start freely; move the wall along the path or turn "
-                                 "its normal")
+        depth = float(np.dot(np.asarray(w.point) - np.asarray(HOME, dtype=float), w.normal))
+        if depth > -1e-4:  # behind the wall, or on it
+            where = f"{depth * 1e3:.1f} mm behind the wall" if depth > 1e-4 else "on the wall"
+            raise InputError(f"--wall {wall!r}: the grip rests (at home) and starts {where} (the normal "
+                             "points to the free side): the replay could not start freely; move the wall "
+                             "along the path or turn its normal")
         obstacle = HandWall(w, 1.5 if wall_hold is None else wall_hold)
     if kind == "usb" and not yes:
         typer.confirm("The Falcon will move to the start of the trajectory and follow it. Keep the area "
@@ -759,6 +758,8 @@ def replay(
         why = ("paused in contact until the time limit" if getattr(ctrl, "contact", None) == CONTACT
                else "stopped at the time limit")
         done = float(time_scale.tau) - float(traj.t[0])  # the limit exists only with a time scale
-        typer.echo(f"did not complete: {why} ({done:.3f} s of {traj.duration:.3f} s replayed); the run "
-                   f"log is kept", err=True)
+        # (the approach runs on the time scale too: paused there, tau is still before the start)
+        where = (f"{done:.3f} s of {traj.duration:.3f} s replayed" if done >= 0.0
+                 else "during the approach, before the trajectory's start")
+        typer.echo(f"did not complete: {why} ({where}); the run log is kept", err=True)
         raise typer.Exit(_STOPPED)

@@ -269,6 +269,12 @@ def _smooth(u: float) -> float:
     return u * u * (3.0 - 2.0 * u)
 
 
+def _dist3(a, b) -> float:
+    """|a - b| of two 3-vectors, without a temporary array (the loop calls it every cycle)."""
+    d0, d1, d2 = float(a[0] - b[0]), float(a[1] - b[1]), float(a[2] - b[2])
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
 class ImpedanceController(TrackingController):
     """Adaptive tracking while free, a compliant spring-damper with frozen payload in contact.
 
@@ -399,7 +405,9 @@ class ImpedanceController(TrackingController):
                     ("direction_window", direction_window), ("direction_deviation", direction_deviation),
                     ("suspect_time", suspect_time), ("observer_bandwidth", observer_bandwidth),
                     ("direction_force", direction_force), ("baseline_time", baseline_time),
-                    ("observer_friction_eps", observer_friction_eps))
+                    ("observer_friction_eps", observer_friction_eps), ("retry_ramp", retry_ramp),
+                    ("retry_travel", retry_travel), ("retry_lag", retry_lag), ("retry_move", retry_move),
+                    ("retry_still", retry_still), ("retry_force", retry_force))
         if direction_impulse is not None:  # None: the direction test is off
             positive += (("direction_impulse", direction_impulse),)
         for name, val in positive:
@@ -451,11 +459,6 @@ class ImpedanceController(TrackingController):
                                                   and direction_contact >= 1.0):
             raise InputError(f"direction_contact must be a number >= 1 (or None), got {direction_contact!r}")
         self.direction_contact = None if direction_contact is None else float(direction_contact)
-        for name, val in (("retry_ramp", retry_ramp), ("retry_travel", retry_travel),
-                          ("retry_lag", retry_lag), ("retry_move", retry_move), ("retry_still", retry_still),
-                          ("retry_force", retry_force)):
-            if not (math.isfinite(val) and val > 0):
-                raise InputError(f"{name} must be a positive number, got {val!r}")
         if retry_time is not None and not (math.isfinite(retry_time) and retry_time > 0):
             raise InputError(f"retry_time must be a positive number of seconds (or None), got {retry_time!r}")
         if isinstance(max_retries, bool) or int(max_retries) != max_retries or max_retries < 0:
@@ -538,9 +541,10 @@ class ImpedanceController(TrackingController):
         self._fails = 0  # failed retries in the current contact
         self._rest_for = 0.0
         self._fail_t = -math.inf
-        self._fail_x = None  # where the grip came to rest after the last failed retry
+        self._fail_x = np.zeros(3)  # where the grip came to rest after the last failed retry
+        self._fail_rested = False  # whether _fail_x holds it yet
         self._try_e0 = np.zeros(3)
-        self._try_xd0 = np.zeros(3)
+        self._try_ref0 = np.zeros(3)  # the reference's position as the retry began
         self._try_half = None  # (reference displacement, lag) when half of retry_travel was reached
         self._rest_x = np.zeros(3)
         self._try_travel = 0.0
@@ -652,21 +656,27 @@ class ImpedanceController(TrackingController):
             self._try_travel += step
             # the vertical offset, averaged over the last retry_travel / 2 or so of the travel
             self._try_sag += min(1.0, 2.0 * step / self.retry_travel) * (float(e[1]) - self._try_sag)
-            de = e - self._try_e0
-            moved = (x - e) - self._try_xd0  # the reference's displacement since the retry began
-            dist = float(np.linalg.norm(moved))
-            behind = -float(de @ moved) / dist if dist > 0.0 else 0.0  # the grip left behind, along it
+            e0, r0 = self._try_e0, self._try_ref0
+            de0, de1, de2 = float(e[0] - e0[0]), float(e[1] - e0[1]), float(e[2] - e0[2])
+            # the reference's displacement since the retry began (x - e is the reference)
+            m0 = float(x[0] - e[0] - r0[0])
+            m1 = float(x[1] - e[1] - r0[1])
+            m2 = float(x[2] - e[2] - r0[2])
+            dist = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            # the grip left behind, along it
+            behind = -(de0 * m0 + de1 * m1 + de2 * m2) / dist if dist > 0.0 else 0.0
             if self._try_half is None and dist >= 0.5 * self.retry_travel:
                 self._try_half = (dist, behind)
             # the grip falls behind as the reference moves on: over the second half of the travel
             # (a free grip may lag at first, while the drive's stiction lets go, then keeps up)
             lagging = (self._try_travel >= self.retry_travel and self._try_half is not None
                        and behind - self._try_half[1] > 0.5 * max(dist - self._try_half[0], 1e-9))
-            if behind > self.retry_lag or lagging or float(np.linalg.norm(de)) > self.retry_travel:
+            if (behind > self.retry_lag or lagging
+                    or math.sqrt(de0 * de0 + de1 * de1 + de2 * de2) > self.retry_travel):
                 self.trying = False  # still blocked: the deviation grows as the reference moves on
                 self._fails += 1
                 self.retries_blocked += 1
-                self._fail_t, self._fail_x, self._rest_for = t, None, 0.0
+                self._fail_t, self._fail_rested, self._rest_for = t, False, 0.0
                 ts.hold("contact", self.pause_time)
                 self.events.append((t, "still blocked"))
             elif self._try_travel >= self.retry_travel:
@@ -686,7 +696,7 @@ class ImpedanceController(TrackingController):
         if ref_speed >= self.rest_speed or not ts.paused or self._fails >= self.max_retries:
             self._rest_for = 0.0
             return
-        if self._rest_for == 0.0 or float(np.linalg.norm(x - self._rest_x)) > self.retry_still:
+        if self._rest_for == 0.0 or _dist3(x, self._rest_x) > self.retry_still:
             self._rest_x[:] = x  # (again) still from here
             self._rest_for = h
             return
@@ -694,9 +704,10 @@ class ImpedanceController(TrackingController):
         if self._rest_for < self.retry_time:
             return
         if self._fails:
-            if self._fail_x is None:  # still after the failed retry: remember where
-                self._fail_x = x.copy()
-            moved = float(np.linalg.norm(x - self._fail_x)) > self.retry_move
+            if not self._fail_rested:  # still after the failed retry: remember where
+                self._fail_x[:] = x
+                self._fail_rested = True
+            moved = _dist3(x, self._fail_x) > self.retry_move
             if not (moved or t - self._fail_t >= self.retry_time * 2.0 ** self._fails):
                 return
         if not self._toy_explains(e):
@@ -707,7 +718,7 @@ class ImpedanceController(TrackingController):
         self.trying = True
         self.retries += 1
         self._try_e0[:] = e
-        self._try_xd0[:] = x - e
+        np.subtract(x, e, out=self._try_ref0)
         self._try_travel, self._try_sag, self._try_half = 0.0, float(e[1]), None
         ts.release("contact", self.retry_ramp)
         self.events.append((t, "retry"))
@@ -757,7 +768,7 @@ class ImpedanceController(TrackingController):
                 if t - self._dwell_t0 >= self.detect_time:
                     self.contact = CONTACT
                     self.suspect = False
-                    self._fails, self._fail_x, self._rest_for, self._retried = 0, None, 0.0, False
+                    self._fails, self._fail_rested, self._rest_for, self._retried = 0, False, 0.0, False
                     self.frozen = True
                     self.gamma_hat = self._gamma_calm  # undo what the obstacle taught it
                     self._dwell_t0 = math.nan

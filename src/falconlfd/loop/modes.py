@@ -250,11 +250,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                     if k_end < 0 and k < log.start_index and time_scale.tau < t_start - 1e-9:
                         t_k = time_scale.tau
                         minimum_jerk(p0, p_goal, n_app * dt, t_k - t_app0, ref)
-                        sig, sig_d = time_scale.sigma, time_scale.sigma_dot  # the chain rule, as
-                        v_a, a_a = ref[1], ref[2]  # TimeScale.reference does, in place
-                        for i in range(3):
-                            a_a[i] = a_a[i] * (sig * sig) + v_a[i] * sig_d
-                        v_a *= sig
+                        time_scale.scale_in_place(ref[1], ref[2])
                         x_d, xd_d, xdd_d = ref
                         log.phase[k] = PHASE_APPROACH
                     elif k_end < 0:

@@ -58,7 +58,7 @@ import numpy as np
 from ..errors import InputError
 from ..trajectory import Trajectory
 from ._build import build_trajectory, derivatives, quintic_correction
-from ._limits import ReplayLimits
+from ._limits import OutsideLimitsError, ReplayLimits
 
 __all__ = ["retarget", "rotation_between", "LOOP_FRACTION", "WEIGHTS_PER_SECOND"]
 
@@ -230,16 +230,17 @@ def retarget(traj: Trajectory, start, goal, *, duration: float | None = None,
             raise InputError(f"duration must be a positive number of seconds, got {duration!r}")
         tmp = Trajectory(t=T, x=Xn, xd=V, xdd=A, q=np.zeros_like(Xn), qd=np.zeros_like(Xn),
                          qdd=np.zeros_like(Xn), meta=meta)
-        lim = (limits or ReplayLimits()).speed
-        peak = tmp.peak_speed * float(T[-1]) / D
-        if peak > lim:  # said of the duration asked (scale_speed's message named a speed factor)
-            from ._limits import OutsideLimitsError
-
-            shortest = math.ceil(float(T[-1]) * tmp.peak_speed / lim * 1e3) / 1e3
+        try:
+            out = scale_speed(tmp, float(T[-1]) / D, limits=limits)
+        except OutsideLimitsError as exc:  # said of the duration asked (scale_speed names a speed factor)
+            if exc.speed_ratio <= 1.0:
+                raise
+            lim = (limits or ReplayLimits()).speed
+            shortest = math.ceil(D * exc.speed_ratio * 1e3) / 1e3
             raise OutsideLimitsError(
-                f"duration {D:g} s would reach {peak:.3f} m/s, over the speed limit {lim:.3f} m/s: the "
-                f"shortest duration allowed for this movement is {shortest:.3f} s", speed_ratio=peak / lim)
-        out = scale_speed(tmp, float(T[-1]) / D, limits=limits)
+                f"duration {D:g} s would reach {exc.speed_ratio * lim:.3f} m/s, over the speed limit "
+                f"{lim:.3f} m/s: the shortest duration allowed for this movement is {shortest:.3f} s",
+                speed_ratio=exc.speed_ratio) from None
         out = Trajectory(t=out.t, x=out.x, xd=out.xd, xdd=out.xdd, q=out.q, qd=out.qd, qdd=out.qdd,
                          meta={**meta, "duration": D})
     return out
