@@ -55,7 +55,7 @@ def _lock_memory(libc, meta: dict) -> bool:
 @contextlib.contextmanager
 def _realtime_context(enabled: bool, priority: int | None, meta: dict,
                       lock_memory: bool = True) -> Iterator[None]:
-    """GC off, timer slack 1 ns, SCHED_FIFO when permitted, memory locked
+    """GC off (after a collection of the young generations), timer slack 1 ns, SCHED_FIFO when permitted, memory locked
     (``lock_memory``: a run on the machine's clock; a run on a fake clock skips the
     ~0.1 s it takes); all restored on exit."""
     meta.setdefault("gc_disabled", False)
@@ -71,7 +71,10 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict,
     old_slack = None
     old_policy = None
     try:  # every step inside: an interrupt during the setup still restores what was done
-        gc.collect()
+        # the young generations only: what the run's setup left; a full collection walks
+        # every object of the process (0.1-0.5 s in a large one, the app's or a test
+        # worker's, for each run) and the old generation's garbage waits for the next one
+        gc.collect(1)
         gc.disable()
         meta["gc_disabled"] = True
         with contextlib.suppress(Exception):
