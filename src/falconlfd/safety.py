@@ -57,6 +57,8 @@ from .units import FIRMWARE_LIMIT
 
 __all__ = ["SafetyLimits", "SafetyStop", "SafePlant", "TRIGGERS", "timing_budget"]
 
+_SHAPE3 = (3,)
+
 #: Names of the triggers a :class:`SafetyStop` can carry.
 TRIGGERS = ("torque", "watchdog", "workspace", "speed", "estop", "homing", "controller", "plant",
             "interrupt")
@@ -297,15 +299,24 @@ class SafePlant(PlantBase):
         self._last = now
         t = self._tau
         try:
-            if np.ndim(tau) != 1 or len(tau) != 3:
+            # an ndarray of shape (3,) is what every controller returns: no np.ndim/len for it
+            if not (tau.__class__ is np.ndarray and tau.shape == _SHAPE3) and (np.ndim(tau) != 1
+                                                                              or len(tau) != 3):
                 raise ValueError(f"shape {np.shape(tau)}, not (3,)")
             t[:] = tau
         except (ValueError, TypeError) as exc:
             self.trip("torque", f"the torque command is not three numbers ({exc})", cause=exc)
-        if not np.all(np.isfinite(t)):
+        # scalar checks on the three elements (np.all(np.isfinite) and np.clip cost 5 and 3 us)
+        t0, t1, t2 = t.tolist()
+        if not (math.isfinite(t0) and math.isfinite(t1) and math.isfinite(t2)):
             self.trip("torque", f"non-finite torque command {np.asarray(tau)!r}")
-        lim = self.limits.torque
-        np.clip(t, -lim, lim, out=t)
+        lim = self.limits.torque  # the clamp: min(max(t, -lim), lim) per motor, as np.clip
+        if not -lim <= t0 <= lim:
+            t[0] = lim if t0 > lim else -lim
+        if not -lim <= t1 <= lim:
+            t[1] = lim if t1 > lim else -lim
+        if not -lim <= t2 <= lim:
+            t[2] = lim if t2 > lim else -lim
         with self._lock:
             if self.latched is not None:  # latched meanwhile (the heartbeat): only zero goes out
                 self._write_zero_quietly()
@@ -415,19 +426,22 @@ class SafePlant(PlantBase):
             self.trip("estop", f"emergency-stop grip button pressed (buttons 0x{r.buttons:x})")
         if not r.homed:
             return  # un-homed positions are meaningless; the loop refuses such a start
-        if not self._tracker.update(r.ticks):
+        tracker = self._tracker
+        if not tracker.update(r.ticks):
             if self._box is not None:
                 self.trip("workspace", f"the encoder ticks {r.ticks} match no reachable position")
             return
-        p = self._tracker.p
+        p = tracker.p
+        pl = p.tolist()  # the checks on Python floats (the same comparisons and operations)
         box = self._box
         if box is not None:
             for axis, (lo, hi) in enumerate(box):
-                if not (lo <= p[axis] <= hi):
+                if not (lo <= pl[axis] <= hi):
                     self.trip("workspace", "the grip left the workspace at ({:.4f}, {:.4f}, {:.4f}) m "
-                              "(axis {} outside [{:.4f}, {:.4f}] m)".format(p[0], p[1], p[2], "xyz"[axis],
+                              "(axis {} outside [{:.4f}, {:.4f}] m)".format(pl[0], pl[1], pl[2], "xyz"[axis],
                                                                            lo, hi))
-        if lim.speed is not None and not first and np.isfinite(self.position[0]):
+        position = self.position
+        if lim.speed is not None and not first and math.isfinite(position[0]):
             # first-order low-pass of the velocity over the readings' own time stamps: after a
             # late cycle the grip has moved for the whole gap, and dividing by the nominal period
             # read a 4 ms stall at 60 mm/s as 0.3 m/s (a false stop on a loaded machine)
@@ -438,10 +452,18 @@ class SafePlant(PlantBase):
             if den <= 0.0:
                 den = self.dt
             vf = self._v_f
-            vf += ((p - self.position) - vf * gap) / den
-            self.speed = float(math.sqrt(vf[0] * vf[0] + vf[1] * vf[1] + vf[2] * vf[2]))
+            v0, v1, v2 = vf.tolist()
+            q0, q1, q2 = position.tolist()
+            # vf += ((p - position) - vf * gap) / den, element by element
+            v0 += ((pl[0] - q0) - v0 * gap) / den
+            v1 += ((pl[1] - q1) - v1 * gap) / den
+            v2 += ((pl[2] - q2) - v2 * gap) / den
+            vf[0] = v0
+            vf[1] = v1
+            vf[2] = v2
+            self.speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             if self.speed > lim.speed:
-                self.position[:] = p
+                position[:] = p
                 self.trip("speed", f"the grip moves at {self.speed:.3f} m/s (limit {lim.speed:.3f} m/s)")
-        self.position[:] = p
+        position[:] = p
         self._t_read = float(r.t)

@@ -113,12 +113,26 @@ class EncoderTracker:
         On success :attr:`p` and :attr:`J` hold the new point and its Jacobian; on failure
         :attr:`p` keeps the last good point (the angles match no reachable point).
         """
-        it, res, ok = self._track(float(q[0]), float(q[1]), float(q[2]), self.p, self.J, self._tol,
-                                  self._max_iter, self._max_halvings)
+        if q.__class__ is np.ndarray:
+            q0, q1, q2 = q.tolist()  # the same floats as float(q[i]), without three indexings
+        else:
+            q0, q1, q2 = float(q[0]), float(q[1]), float(q[2])
+        it, res, ok = self._track(q0, q1, q2, self.p, self.J, self._tol, self._max_iter, self._max_halvings)
         self.iterations = it
         self.residual = res
         return ok
 
     def update(self, ticks) -> bool:
         """:meth:`angles` then :meth:`solve`: locate the grip from encoder counts."""
-        return self.solve(self.angles(ticks))
+        q = self.q  # angles() and solve() inline (the 1 kHz loop's safety layer calls this)
+        q0 = _OFFSET_RAD + _RAD_PER_TICK * ticks[0]
+        q1 = _OFFSET_RAD + _RAD_PER_TICK * ticks[1]
+        q2 = _OFFSET_RAD + _RAD_PER_TICK * ticks[2]
+        q[0] = q0
+        q[1] = q1
+        q[2] = q2
+        it, res, ok = self._track(float(q0), float(q1), float(q2), self.p, self.J, self._tol, self._max_iter,
+                                  self._max_halvings)
+        self.iterations = it
+        self.residual = res
+        return ok
