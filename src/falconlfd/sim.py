@@ -56,6 +56,8 @@ from .units import FIRMWARE_LIMIT, GRAMS_PER_MASS_UNIT
 
 __all__ = ["FalconSimulator", "PayloadSchedule", "SimConfig"]
 
+_FLOAT = np.dtype(float)
+
 
 # --------------------------------------------------------------------------------------
 # payload schedule
@@ -450,24 +452,26 @@ class FalconSimulator(PlantBase):
         """Hold ``tau`` (3 counts) for one period, integrate, and return the reading after it."""
         if self._closed:
             raise PlantError("simulator is closed; call reset() first")
+        cfg = self.config
         self._set_torque(tau)
-        t0 = self.t
+        dt = self.dt
+        t0 = self._k * dt  # self.t
         if self._hand is not None:
             self._k += 1
             self._follow_hand()
         else:
             if self._f_ext is not None:
                 self._fvec[:] = self._f_ext(t0, self.x, self.v)
-            n = self.config.substeps
-            m_total = self.true_params.m + float(self.payload(t0 + 0.5 * self.dt))
-            ok = _physics(self.x, self.v, self._tau, self._P, m_total, self.dt / n, n, self._fmode,
-                          self.config.friction_smoothing, self.config.stick_iterations, self._fvec)
+            n = cfg.substeps
+            m_total = self.true_params.m + float(self.payload(t0 + 0.5 * dt))
+            ok = _physics(self.x, self.v, self._tau, self._P, m_total, dt / n, n, self._fmode,
+                          cfg.friction_smoothing, cfg.stick_iterations, self._fvec)
             self._k += 1
             if not ok:
                 raise PlantError(f"simulated effector left the Falcon's reach at t = {self.t:.3f} s "
                                  f"(x = {np.array2string(self.x, precision=4)} m)")
         r = self._reading()
-        if self.config.latency:
+        if cfg.latency:
             self._delay.append(r)
             return replace(self._delay.popleft(), t=r.t)
         return r
@@ -506,22 +510,23 @@ class FalconSimulator(PlantBase):
         self.x = p.copy()
 
     def _set_torque(self, tau) -> None:
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (3,) or not _hold_torque(tau, self._tau, self.config.integer_torque,
-                                                 self.config.torque_limit):
+        if tau.__class__ is not np.ndarray or tau.dtype != _FLOAT:
+            tau = np.asarray(tau, dtype=float)
+        cfg = self.config
+        if tau.shape != (3,) or not _hold_torque(tau, self._tau, cfg.integer_torque, cfg.torque_limit):
             raise InputError(f"torque must be 3 finite counts, got {tau!r}")
 
     def _reading(self) -> Reading:
+        cfg = self.config
         st = np.empty(15)
-        noise = self._rng.normal(scale=self.config.noise_ticks, size=3) if self.config.noise_ticks > 0 \
-            else self._zero3
+        noise = self._rng.normal(scale=cfg.noise_ticks, size=3) if cfg.noise_ticks > 0 else self._zero3
         if not _sense(self.x, self.v, noise, st):
             raise PlantError(f"simulated effector left the Falcon's reach at t = {self.t:.3f} s")
-        cfg = self.config
-        t = self.t
+        t = self._k * self.dt  # self.t
         truth = {"x": st[0:3], "v": st[3:6], "q": st[6:9], "qd": st[9:12],
                  "payload": float(self.payload(t)), "tau": self._tau.copy()}
-        return Reading(t=t, ticks=(round(st[12]), round(st[13]), round(st[14])), buttons=0, homed=True,
+        raw0, raw1, raw2 = st[12:15].tolist()  # round() of a float: the int round(np.float64) gives
+        return Reading(t=t, ticks=(round(raw0), round(raw1), round(raw2)), buttons=0, homed=True,
                        q=(st[6], st[7], st[8]) if cfg.exact_angles or not cfg.quantize else None,
                        qd=(st[9], st[10], st[11]) if cfg.rate_sensor else None,
                        truth=truth)
