@@ -92,6 +92,36 @@ _FLICKER_NOISE = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5])
 #: The monitor starts at the share of 1 tick RMS: noisy until the encoders show otherwise
 #: (a wide band while the grip starts off costs nothing; a narrow one on noise chatters).
 _FLICKER_START = 0.556
+_FLOAT = np.dtype(float)
+_FLICKER_XP = tuple(_FLICKER_SHARE.tolist())
+_FLICKER_FP = tuple(_FLICKER_NOISE.tolist())
+
+
+def _flicker_noise(share: float) -> float:
+    """``np.interp(share, _FLICKER_SHARE, _FLICKER_NOISE)`` for one float, by numpy's own
+    operations in numpy's order (the slope, then ``slope * (x - xp[j]) + fp[j]``; ``fp[j]``
+    on a knot, the end values outside), without the 3-5 us of the call: bit for bit the same
+    (benchmarks/check_cycle_identity.py, and a test against np.interp)."""
+    xp, fp = _FLICKER_XP, _FLICKER_FP
+    if share != share:
+        return share
+    if share < xp[0]:
+        return fp[0]
+    if share >= xp[-1]:
+        return fp[-1]
+    j = 0
+    while xp[j + 1] <= share:
+        j += 1
+    if xp[j] == share:
+        return fp[j]
+    return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (share - xp[j]) + fp[j]
+
+
+def _floats3(a) -> tuple[float, float, float]:
+    """The three elements of a 3-vector as Python floats (``tolist`` for a float ndarray)."""
+    if a.__class__ is np.ndarray and a.dtype == _FLOAT and a.shape == (3,):
+        return a.tolist()
+    return float(a[0]), float(a[1]), float(a[2])
 #: Time constant (s) of the composite update's prediction-error term at small errors (0: the
 #: tracking-error update alone); docs/control.md, "Noise".
 DEFAULT_COMPOSITE_TIME = 0.2
@@ -464,7 +494,7 @@ class TrackingController(_Measured):
     @property
     def noise_ticks_estimate(self) -> float:
         """Encoder noise (ticks RMS) the monitor estimates now (0 while it is off)."""
-        return float(np.interp(self._flicker, _FLICKER_SHARE, _FLICKER_NOISE))
+        return _flicker_noise(float(self._flicker))
 
     def _set_band(self) -> None:
         if self.noise_monitor and getattr(self.estimator, "method", None) == "foaw":
@@ -480,8 +510,9 @@ class TrackingController(_Measured):
         t1, t2 = self._ticks1, self._ticks2
         if self._n_ticks >= 2:
             hit = 0.0
+            a, b = t1.tolist(), t2.tolist()  # on floats, as on the arrays' elements
             for i in range(3):
-                d2 = (t[i] - t1[i]) - (t1[i] - t2[i])
+                d2 = (t[i] - a[i]) - (a[i] - b[i])
                 if d2 >= 2 or d2 <= -2:
                     hit += 1.0 / 3.0
             self._flicker += (1.0 - math.exp(-h / NOISE_MONITOR_TAU)) * (hit - self._flicker)
@@ -498,8 +529,12 @@ class TrackingController(_Measured):
         rates = (self.estimator.qd, self._v, self._Jd)
         if self.prediction_rates == "difference":
             if self._q_prev_ok:
-                np.subtract(self._q, self._q_prev, out=self._qd_d)
-                self._qd_d /= h
+                q0, q1, q2 = self._q.tolist()  # (q - q_prev) / h element by element
+                p0, p1, p2 = self._q_prev.tolist()
+                qd_d = self._qd_d
+                qd_d[0] = (q0 - p0) / h
+                qd_d[1] = (q1 - p1) / h
+                qd_d[2] = (q2 - p2) / h
                 if laws.rates(self._qd_d, self._x, self._J, self._v_d, self._Jd_d):
                     rates = (self._qd_d, self._v_d, self._Jd_d)
             self._q_prev[:] = self._q
@@ -526,14 +561,20 @@ class TrackingController(_Measured):
         h = self._measure(reading)
         ed = self._ed
         np.subtract(self._v, xd_d, out=ed)
+        ed_f = self._ed_f
         if self.rate_filter_hz > 0 and self._filter_primed:
             a = 1.0 - math.exp(-2.0 * math.pi * self.rate_filter_hz * h)
-            self._ed_f += a * (ed - self._ed_f)
+            e0, e1, e2 = ed.tolist()  # ed_f += a * (ed - ed_f), element by element
+            f0, f1, f2 = ed_f.tolist()
+            ed_f[0] = f0 + a * (e0 - f0)
+            ed_f[1] = f1 + a * (e1 - f1)
+            ed_f[2] = f2 + a * (e2 - f2)
         else:
-            self._ed_f[:] = ed
+            ed_f[:] = ed
             self._filter_primed = True
         # rest: the reference is still, stiction hides the payload; hold the estimate
-        speed = math.sqrt(float(xd_d[0]) ** 2 + float(xd_d[1]) ** 2 + float(xd_d[2]) ** 2)
+        d0, d1, d2 = _floats3(xd_d)
+        speed = math.sqrt(d0 ** 2 + d1 ** 2 + d2 ** 2)
         holding = self.adapt and speed < self.rest_speed
         self._holding = holding
         # resolving an uncertain estimate: the error gathered at rest arrives all at once, so

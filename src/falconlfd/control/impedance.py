@@ -132,7 +132,7 @@ from ..dynamics import PAPER_PARAMETERS, DynamicParameters
 from ..errors import InputError
 from ..plant import Reading
 from ..units import GRAMS_PER_MASS_UNIT, NEWTON_METRES_PER_COUNT
-from .controllers import ControllerError, TrackingController
+from .controllers import ControllerError, TrackingController, _floats3
 
 __all__ = ["ImpedanceController", "impedance_step", "loop_momentum", "disturbance_step", "observer_statistic",
            "CONTACT", "FREE"]
@@ -570,16 +570,17 @@ class ImpedanceController(TrackingController):
         and opposes the path's horizontal direction (N s; 0 when the path is near vertical or
         the reference rests). A toy only adds momentum along gravity (-y)."""
         hist = self._p_hist
-        hist.append((t, p[0], p[1], p[2]))
+        px, py, pz = p.tolist()  # self._p as floats (not 3 indexings of the array)
+        hist.append((t, px, py, pz))
         while len(hist) > 1 and t - hist[0][0] > self.direction_window:
             hist.popleft()
         _, p0x, _, p0z = hist[0]
-        tx, tz = float(xd_d[0]), float(xd_d[2])
+        tx, ty, tz = _floats3(xd_d)
         nh = math.sqrt(tx * tx + tz * tz)
-        speed = math.sqrt(nh * nh + float(xd_d[1]) ** 2)
+        speed = math.sqrt(nh * nh + ty ** 2)
         if speed < self.rest_speed or nh < 0.1 * speed:
             return 0.0
-        return -((p[0] - p0x) * tx + (p[2] - p0z) * tz) / nh * NEWTON_METRES_PER_COUNT
+        return -((px - p0x) * tx + (pz - p0z) * tz) / nh * NEWTON_METRES_PER_COUNT
 
     def _observe(self, t: float, h: float, xd_d) -> float | None:
         """Observer direction test (module docstring): the change of the observed force from its
@@ -807,7 +808,8 @@ class ImpedanceController(TrackingController):
         if self.adapt and slow > 0.0:
             self.k = k / (1.0 - slow)  # adapts less as the deviation grows and as it gives way
         if self._after_release:
-            speed = math.sqrt(float(xd_d[0]) ** 2 + float(xd_d[1]) ** 2 + float(xd_d[2]) ** 2)
+            d0, d1, d2 = _floats3(xd_d)
+            speed = math.sqrt(d0 ** 2 + d1 ** 2 + d2 ** 2)
             if speed >= rest_speed:
                 self._moved_since_release += self.dt
             if self._moved_since_release >= self.resolve_time or self.contact != FREE:
@@ -836,7 +838,8 @@ class ImpedanceController(TrackingController):
                 o = self._observe(reading.t, h, xd_d)
                 if o is not None:
                     opposing, self._observed = o, True
-        self._update_contact(reading.t, math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), opposing)
+        e0, e1, e2 = e.tolist()
+        self._update_contact(reading.t, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2), opposing)
         if self.contact == CONTACT and self.time_scale is not None and self.retry_time is not None:
             self._retry(reading.t, h, e, xd_d)
         return self.state.tau
