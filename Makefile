@@ -2,6 +2,12 @@
 # installs the package (with the fast, plot, usb, mujoco, study, app, lsl, switch, primitives
 # and test extras) into it by itself.
 PYTHON ?= python3
+# Python may write its bytecode caches (__pycache__, ignored by git) whatever the caller's
+# environment says: the suite starts about 40 Python processes (two workers, the CLI's
+# children, a study's workers), and without the caches each one compiles the package again
+# and each worker rewrites every test module again (pytest's collection: 10.5 s CPU against
+# 3.5-4.2 s with them).
+unexport PYTHONDONTWRITEBYTECODE
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
@@ -17,6 +23,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,switch,primitives,test]'
 	$(PY) -c 'from falconlfd.app._devices import warm_up; warm_up()'
+	$(PY) -m compileall -q src
 	touch $(STAMP)
 
 install: $(STAMP) browser
