@@ -8,6 +8,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import errno
+import functools
 import gc
 import os
 import signal
@@ -52,12 +53,19 @@ def _lock_memory(libc, meta: dict) -> bool:
     return True
 
 
+@functools.cache
+def _libc() -> ctypes.CDLL:
+    """The C library, loaded once: ``find_library`` runs ``ldconfig -p`` in a child process
+    (a fork of this one) at every call."""
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+
 @contextlib.contextmanager
 def _realtime_context(enabled: bool, priority: int | None, meta: dict,
                       lock_memory: bool = True) -> Iterator[None]:
-    """GC off (after a collection of the young generations), timer slack 1 ns, SCHED_FIFO when permitted, memory locked
-    (``lock_memory``: a run on the machine's clock; a run on a fake clock skips the
-    ~0.1 s it takes); all restored on exit."""
+    """GC off (after a collection of the young generations), timer slack 1 ns, SCHED_FIFO
+    when permitted, memory locked (``lock_memory``: a run on the machine's clock; a run on a
+    fake clock skips the ~0.1 s it takes); all restored on exit."""
     meta.setdefault("gc_disabled", False)
     meta.setdefault("sched_fifo", False)
     meta.setdefault("timer_slack_ns", -1)
@@ -78,7 +86,7 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict,
         gc.disable()
         meta["gc_disabled"] = True
         with contextlib.suppress(Exception):
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc = _libc()
             old_slack = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
             if libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
                 meta["timer_slack_ns"] = 1
