@@ -95,6 +95,16 @@ def long_traj(tmp_path_factory):
     return d / "long.h5"
 
 
+@pytest.fixture(scope="module")
+def short_traj(tmp_path_factory):
+    """A 1 s reach, for a replay that runs to its end (its exit path is what is tested)."""
+    from falconlfd.trajectory import minimum_jerk_trajectory
+
+    d = tmp_path_factory.mktemp("sig_short")
+    reach = minimum_jerk_trajectory((0.005, -0.03, 0.11), (0.0, 0.02, 0.13), 1.0)
+    return save_trajectory(reach, d / "short.h5")
+
+
 @pytest.mark.parametrize("sig, code, name, realtime", [
     (signal.SIGTERM, 143, "SIGTERM", False),
     (signal.SIGINT, 130, "Ctrl-C", True),
@@ -190,10 +200,11 @@ def test_a_signal_in_the_exit_path_of_record_keeps_the_demonstration_and_the_run
     assert RunLog.load(log).meta["stop_reason"] == "interrupted"
 
 
-def test_a_signal_in_the_exit_path_of_replay_keeps_the_run_log(long_traj, tmp_path, capsys, monkeypatch):
+def test_a_signal_in_the_exit_path_of_replay_keeps_the_run_log(short_traj, tmp_path, capsys, monkeypatch):
+    # the whole replay runs before its exit path: a short one (the 40 s one took 9 s here)
     out_log = tmp_path / "r.h5"
     sent = _signal_in_the_exit_path(monkeypatch, signal.SIGINT)
-    got = main(["replay", str(long_traj), "--device", "sim", "-o", str(out_log), "--no-status"])
+    got = main(["replay", str(short_traj), "--device", "sim", "-o", str(out_log), "--no-status"])
     err = capsys.readouterr().err
     assert sent and got == 130, err
     assert "the run log so far (" in err
