@@ -41,7 +41,9 @@ def originals(tmp_path_factory):
     demo, _ = scripted_demonstration(reach, idle_before=0.2, idle_after=0.2, seed=6)
     save_demonstration(demo, d / "demo.h5")
     save_trajectory(fit_trajectory(demo, rest_to_rest=True), d / "traj.h5", source=demo)
-    assert main(["replay", str(d / "traj.h5"), "-o", str(d / "run.h5"), "--settle", "0"]) == 0
+    # a short approach: a small run log (show and export of it run for every example below)
+    assert main(["replay", str(d / "traj.h5"), "-o", str(d / "run.h5"), "--settle", "0",
+                 "--approach", "0.5"]) == 0
     rec = DemonstrationRecorder(d / "rec.h5")
     for i in range(50):
         rec.append(float(demo.t[i]), demo.ticks[i], 0)
