@@ -113,8 +113,8 @@ def test_record_interrupted_keeps_the_demonstration_and_the_run_log(tmp_path, ca
                                                                     realtime):
     demo, log = tmp_path / "d.h5", tmp_path / "l.h5"
     argv = ["record", "--device", "emulated", "-o", demo, "--log", log, "--reach-duration", "60"]
-    # 3000 cycles: past the start press at 1 s
-    got, out, err = _run_and_signal(argv + (["--realtime"] if realtime else []), sig, updates=30)
+    # 2000 cycles: 1000 past the start press at 1 s (the status line comes every 100 cycles)
+    got, out, err = _run_and_signal(argv + (["--realtime"] if realtime else []), sig, updates=20)
     assert got == code, err
     assert f"interrupted ({name}): the " in err and f"samples so far in {demo}" in err
     assert "the run log so far" in err and str(log) in err
