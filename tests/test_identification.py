@@ -37,9 +37,10 @@ pytestmark = pytest.mark.xdist_group("identification")
 
 @pytest.fixture(scope="module")
 def mismatched():
-    """A simulator 20 % off Table 1 (seeded draw), identified once."""
+    """A simulator 20 % off Table 1 (seeded draw), identified once, from 8 s of excitation (570
+    held-out rows; every parameter as close to the truth as from 12 s, each within its bound)."""
     sim = FalconSimulator(SimConfig(mismatch=0.2), seed=3)
-    return sim, identify(sim, duration=12.0, seed=0)
+    return sim, identify(sim, duration=8.0, seed=0)
 
 
 def test_excitation_is_bounded_and_rest_to_rest():
@@ -144,7 +145,8 @@ def test_profile_round_trip_and_validation(mismatched, tmp_path):
 
 def test_cli_identify_then_replay_with_the_profile(tmp_path, capsys):
     out = tmp_path / "falcon.profile.json"
-    assert main(["identify", "--device", "sim", "--mismatch", "0.2", "--duration", "10", "-o", str(out),
+    # 6 s of excitation (the MuJoCo test's): what is tested is the CLI's path from identify to replay
+    assert main(["identify", "--device", "sim", "--mismatch", "0.2", "--duration", "6", "-o", str(out),
                  "--install"]) == 0
     text = capsys.readouterr().out
     assert "varphi" in text and "held-out torque residual" in text and "Table 1" in text
@@ -152,7 +154,7 @@ def test_cli_identify_then_replay_with_the_profile(tmp_path, capsys):
     assert prof.params != PAPER_PARAMETERS
     assert find_profile("sim") is not None  # installed under the device kind
     # an existing profile is not overwritten without --force
-    assert main(["identify", "--device", "sim", "--duration", "10", "-o", str(out)]) == 2
+    assert main(["identify", "--device", "sim", "--duration", "6", "-o", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
     # replay loads the installed profile
     from falconlfd.storage import save_trajectory
