@@ -12,8 +12,10 @@ from falconlfd.cli import main
 from falconlfd.errors import InputError
 from falconlfd.study import StudyGrid, cases_of, run_study
 
+# 5 s of excitation, the least the study takes: the identified case's estimate without a toy is
+# -0.4 g (the test asks under 5 g), as with 8 s
 ARGS = ["--toys", "40", "--mismatch", "1.2", "--noise", "0.5", "--seeds", "1", "--plants", "sim",
-        "--identify-duration", "8", "--workers", "1"]
+        "--identify-duration", "5", "--workers", "1"]
 
 
 def test_study_runs_stores_resumes_and_reports(tmp_path, capsys):
@@ -34,7 +36,7 @@ def test_study_runs_stores_resumes_and_reports(tmp_path, capsys):
     # resume: nothing is recomputed; a lost case is recomputed alone
     before = {f.name: f.stat().st_mtime_ns for f in files}
     grid = StudyGrid(toys=(40.0,), mismatch=(1.2,), noise=(0.5,), seeds=(0,), plants=("sim",),
-                     identify_duration=8.0)
+                     identify_duration=5.0)
     seen = []
     run_study(grid, out, workers=1, plots=False, progress=lambda d, n: seen.append((d, n)))
     assert seen == [(2, 2)]
