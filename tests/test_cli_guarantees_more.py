@@ -229,10 +229,11 @@ def test_experiment_leaves_no_stale_outputs(tmp_path, capsys):
         (out2 / f).write_bytes((out / f).read_bytes())
     code, _, err = run(capsys, "experiment", "paper", "-o", out2, "--controllers", "pd", "--no-plots")
     assert code == 2 and "earlier run" in err and "--force" in err
-    assert run(capsys, *base, "--force", "--no-plots")[0] == 0
-    assert not list(out.glob("*.png")) and (out / "metrics.json").exists()
+    # one forced run finds both kinds of stale output: the figures (--no-plots) and the run log of a
+    # controller this run does not replay
     (out / "run_adaptive.h5").write_bytes(b"an earlier run with --controllers adaptive")
     assert run(capsys, *base, "--force", "--no-plots")[0] == 0
+    assert not list(out.glob("*.png")) and (out / "metrics.json").exists()
     assert not (out / "run_adaptive.h5").exists()
 
 
