@@ -141,6 +141,10 @@ def _as_array(p) -> np.ndarray:
     return np.asarray(p, dtype=float)
 
 
+_SHAPE3 = (3,)
+_FLOAT64 = np.dtype(np.float64)
+
+
 def _rows(p: np.ndarray) -> np.ndarray:
     """A batch of shape (..., 3) as a C-contiguous (n, 3) array for the batch kernels
     (a view, not a copy, when it is C-contiguous already)."""
@@ -648,7 +652,13 @@ def in_workspace(p: ArrayLike, margin: float = 0.002) -> bool | np.ndarray:
     legs reach it and the six points ``margin`` away along each axis without a singular
     pose. Returns a bool for one point, a bool array of shape (...) for a batch.
     """
-    p = _as_points(p)
+    if p.__class__ is np.ndarray and p.shape == _SHAPE3 and p.dtype == _FLOAT64:
+        # one point, as a plant checks each reading at 1 kHz: _as_points' checks on its floats
+        x, y, z = p.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise InputError(f"p must be finite, got {p}")
+    else:
+        p = _as_points(p)
     if margin < 0:
         raise InputError(f"margin must be non-negative, got {margin!r}")
     K = _FAST if _FAST is not None else _load_fast()

@@ -56,6 +56,12 @@ __all__ = ["MujocoConfig", "MujocoFalcon", "mujoco_available", "model_xml"]
 _KG_PER_MASS_UNIT = GRAMS_PER_MASS_UNIT * 1e-3
 
 
+def _finite3(a: np.ndarray) -> bool:
+    """``np.all(np.isfinite(a))`` for a float array of shape (3,), on its three floats."""
+    a0, a1, a2 = a.tolist()
+    return math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)
+
+
 def mujoco_available() -> bool:
     """Whether the ``mujoco`` package (the optional extra) can be imported."""
     try:
@@ -403,14 +409,18 @@ class MujocoFalcon(PlantBase):
         if self._closed:
             raise PlantError("MuJoCo Falcon is closed; call reset() first")
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (3,) or not _finite3(tau):
             raise InputError(f"torque must be 3 finite counts, got {tau!r}")
         cfg = self.config
-        if cfg.integer_torque:
-            tau = np.clip(np.rint(tau), -cfg.torque_limit, cfg.torque_limit)
+        if cfg.integer_torque:  # np.clip(np.rint(tau), -lim, lim), the clamp on the three floats
+            tau = np.rint(tau)
+            lim = cfg.torque_limit
+            for i, ti in enumerate(tau.tolist()):
+                if not -lim <= ti <= lim:
+                    tau[i] = lim if ti > lim else -lim
         self._tau[:] = tau
         self.data.ctrl[:] = tau
-        t_mid = self.t + 0.5 * self.dt
+        t_mid = self._k * self.dt + 0.5 * self.dt  # self.t + dt / 2
         self.model.body_mass[self._eff] = self._eff_mass + float(self.payload(t_mid)) * _KG_PER_MASS_UNIT
         mj = self._mj
         h_phys = self.dt / cfg.substeps
@@ -423,7 +433,7 @@ class MujocoFalcon(PlantBase):
                     self._f_ext(self.t + i * h_phys, x, v), dtype=float)
             mj.mj_step(self.model, self.data)
         self._k += 1
-        if not np.all(np.isfinite(self.data.qpos)):
+        if not np.isfinite(self.data.qpos).all():
             raise PlantError(f"MuJoCo Falcon diverged at t = {self.t:.3f} s")
         return self._reading()
 
@@ -466,7 +476,8 @@ class MujocoFalcon(PlantBase):
         raw = (q - _OFFSET_RAD) / _RAD_PER_TICK
         if self.config.noise_ticks > 0:
             raw = raw + self._rng.normal(scale=self.config.noise_ticks, size=3)
-        ticks = tuple(int(round(float(c))) for c in raw)
-        truth = {"x": x, "v": v, "q": q, "qd": qd, "payload": float(self.payload(self.t)),
+        r0, r1, r2 = raw.tolist()  # round() of a float is the int int(round(float(c))) gave
+        t = self._k * self.dt  # self.t
+        truth = {"x": x, "v": v, "q": q, "qd": qd, "payload": float(self.payload(t)),
                  "tau": self._tau.copy()}
-        return Reading(t=self.t, ticks=ticks, buttons=0, homed=True, truth=truth)
+        return Reading(t=t, ticks=(round(r0), round(r1), round(r2)), buttons=0, homed=True, truth=truth)
