@@ -102,10 +102,15 @@ class EncoderTracker:
     def reading_angles(self, reading) -> np.ndarray:
         """A :class:`~falconlfd.plant.Reading`'s angles: ``reading.q`` when the plant measures
         them finer than ticks, else from ``reading.ticks``; into :attr:`q`."""
+        q = self.q
         if reading.q is not None:
-            self.q[:] = reading.q
-            return self.q
-        return self.angles(reading.ticks)
+            q[:] = reading.q
+            return q
+        ticks = reading.ticks  # angles(), inline (the controllers call this every cycle)
+        q[0] = _OFFSET_RAD + _RAD_PER_TICK * ticks[0]
+        q[1] = _OFFSET_RAD + _RAD_PER_TICK * ticks[1]
+        q[2] = _OFFSET_RAD + _RAD_PER_TICK * ticks[2]
+        return q
 
     def solve(self, q) -> bool:
         """Locate the grip for angles ``q`` (3,) from the last point; True on success.

@@ -474,8 +474,8 @@ class TrackingController(_Measured):
     def _publish(self) -> None:
         st = self.state
         st.gamma_hat = self.gamma_hat
-        st.m_hat = self.m_hat
-        st.payload_g = (self.m_hat - self.params.m) * GRAMS_PER_MASS_UNIT
+        st.m_hat = m_hat = self.m_hat
+        st.payload_g = (m_hat - self.params.m) * GRAMS_PER_MASS_UNIT
         flags = 0
         if self.adapt:
             tol = 1e-6
