@@ -14,3 +14,24 @@ def test_flicker_noise_is_np_interp_bit_for_bit():
     got = np.array([_flicker_noise(s) for s in share.tolist()])
     np.testing.assert_array_equal(got.view(np.int64)[:-3], want.view(np.int64)[:-3])
     assert np.isnan(got[-3]) and got[-2] == 0.0 and got[-1] == 1.5
+
+
+def test_new_reading_is_the_dataclass_reading():
+    import dataclasses
+
+    from falconlfd.plant import Reading, _new_reading
+
+    args = (0.25, (1, -2, 3), 0x4, False, (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), {"x": 1}, False)
+    a, b = Reading(*args), _new_reading(*args)
+    assert type(b) is Reading and a == b and repr(a) == repr(b)
+    assert vars(b) == vars(a)  # every field, the truth dict too (not compared by ==)
+    assert list(vars(b)) == [f.name for f in dataclasses.fields(Reading)]
+    assert _new_reading(0.0, (0, 0, 0)) == Reading(0.0, (0, 0, 0))
+    assert vars(_new_reading(0.0, (0, 0, 0))) == vars(Reading(0.0, (0, 0, 0)))
+    assert dataclasses.replace(b, t=1.0) == Reading(1.0, *args[1:])
+    try:
+        b.t = 2.0
+    except dataclasses.FrozenInstanceError:
+        pass
+    else:
+        raise AssertionError("a reading must stay frozen")

@@ -47,7 +47,7 @@ import numpy as np
 from .errors import InputError
 from .geometry import GEOMETRY, HOME
 from .kinematics import _OFFSET_RAD, _RAD_PER_TICK, in_workspace, leg_angles
-from .plant import PlantBase, PlantError, Reading
+from .plant import PlantBase, PlantError, Reading, _new_reading
 from .units import FIRMWARE_LIMIT, GRAMS_PER_MASS_UNIT, NEWTON_METRES_PER_COUNT
 
 __all__ = ["MujocoConfig", "MujocoFalcon", "mujoco_available", "model_xml"]
@@ -480,4 +480,4 @@ class MujocoFalcon(PlantBase):
         t = self._k * self.dt  # self.t
         truth = {"x": x, "v": v, "q": q, "qd": qd, "payload": float(self.payload(t)),
                  "tau": self._tau.copy()}
-        return Reading(t=t, ticks=(round(r0), round(r1), round(r2)), buttons=0, homed=True, truth=truth)
+        return _new_reading(t, (round(r0), round(r1), round(r2)), 0, True, None, None, truth)

@@ -91,6 +91,28 @@ class Reading:
     fresh: bool = True
 
 
+_object_new = object.__new__
+
+
+def _new_reading(t, ticks, buttons=0, homed=True, q=None, qd=None, truth=None, fresh=True) -> Reading:
+    """``Reading(t, ticks, buttons, homed, q, qd, truth, fresh)`` for the simulated plants'
+    readings (one a cycle), without the frozen dataclass's eight ``object.__setattr__`` calls
+    (1.5-3 us a reading): the same fields into the instance's ``__dict__``, so an equal object
+    of the same class (tests/test_fast_paths.py checks it field for field against
+    :class:`Reading`'s own ``__init__``)."""
+    r = _object_new(Reading)
+    d = r.__dict__
+    d["t"] = t
+    d["ticks"] = ticks
+    d["buttons"] = buttons
+    d["homed"] = homed
+    d["q"] = q
+    d["qd"] = qd
+    d["truth"] = truth
+    d["fresh"] = fresh
+    return r
+
+
 @runtime_checkable
 class Plant(Protocol):
     """What the loop needs from a plant.

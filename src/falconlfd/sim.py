@@ -51,7 +51,7 @@ from .dynamics import PAPER_PARAMETERS, DynamicParameters, params_vector
 from .errors import InputError
 from .geometry import HOME
 from .kinematics import _OFFSET_RAD, _RAD_PER_TICK, in_workspace
-from .plant import PlantBase, PlantError, Reading
+from .plant import PlantBase, PlantError, Reading, _new_reading
 from .units import FIRMWARE_LIMIT, GRAMS_PER_MASS_UNIT
 
 __all__ = ["FalconSimulator", "PayloadSchedule", "SimConfig"]
@@ -526,7 +526,6 @@ class FalconSimulator(PlantBase):
         truth = {"x": st[0:3], "v": st[3:6], "q": st[6:9], "qd": st[9:12],
                  "payload": float(self.payload(t)), "tau": self._tau.copy()}
         raw0, raw1, raw2 = st[12:15].tolist()  # round() of a float: the int round(np.float64) gives
-        return Reading(t=t, ticks=(round(raw0), round(raw1), round(raw2)), buttons=0, homed=True,
-                       q=(st[6], st[7], st[8]) if cfg.exact_angles or not cfg.quantize else None,
-                       qd=(st[9], st[10], st[11]) if cfg.rate_sensor else None,
-                       truth=truth)
+        return _new_reading(t, (round(raw0), round(raw1), round(raw2)), 0, True,
+                            (st[6], st[7], st[8]) if cfg.exact_angles or not cfg.quantize else None,
+                            (st[9], st[10], st[11]) if cfg.rate_sensor else None, truth)
