@@ -435,13 +435,16 @@ class SafePlant(PlantBase):
         pl = p.tolist()  # the checks on Python floats (the same comparisons and operations)
         box = self._box
         if box is not None:
-            for axis, (lo, hi) in enumerate(box):
-                if not (lo <= pl[axis] <= hi):
-                    self.trip("workspace", "the grip left the workspace at ({:.4f}, {:.4f}, {:.4f}) m "
-                              "(axis {} outside [{:.4f}, {:.4f}] m)".format(pl[0], pl[1], pl[2], "xyz"[axis],
-                                                                           lo, hi))
+            (lo0, hi0), (lo1, hi1), (lo2, hi2) = box
+            if not (lo0 <= pl[0] <= hi0 and lo1 <= pl[1] <= hi1 and lo2 <= pl[2] <= hi2):
+                for axis, (lo, hi) in enumerate(box):  # the first axis outside, as it is named
+                    if not (lo <= pl[axis] <= hi):
+                        self.trip("workspace", "the grip left the workspace at ({:.4f}, {:.4f}, {:.4f}) m "
+                                  "(axis {} outside [{:.4f}, {:.4f}] m)".format(pl[0], pl[1], pl[2],
+                                                                               "xyz"[axis], lo, hi))
         position = self.position
-        if lim.speed is not None and not first and math.isfinite(position[0]):
+        q0, q1, q2 = position.tolist()
+        if lim.speed is not None and not first and math.isfinite(q0):
             # first-order low-pass of the velocity over the readings' own time stamps: after a
             # late cycle the grip has moved for the whole gap, and dividing by the nominal period
             # read a 4 ms stall at 60 mm/s as 0.3 m/s (a false stop on a loaded machine)
@@ -453,7 +456,6 @@ class SafePlant(PlantBase):
                 den = self.dt
             vf = self._v_f
             v0, v1, v2 = vf.tolist()
-            q0, q1, q2 = position.tolist()
             # vf += ((p - position) - vf * gap) / den, element by element
             v0 += ((pl[0] - q0) - v0 * gap) / den
             v1 += ((pl[1] - q1) - v1 * gap) / den
