@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -12,6 +13,8 @@ import numpy as np
 from _harness import Row, once, per_call, verdict
 from falconlfd.control import make_controller
 from falconlfd.experiment import Scenario, run_experiment
+from falconlfd.loop import run_replay
+from falconlfd.safety import SafetyLimits
 from falconlfd.sim import FalconSimulator
 from falconlfd.trajectory import minimum_jerk_trajectory
 
@@ -45,6 +48,25 @@ def _stepper(name: str):
     return step, sim
 
 
+def _replay_cycle(repeat: int = 5) -> dict[str, float]:
+    """CPU time (s) of one cycle of a 5 s replay (adaptive, on the simulator, in virtual time),
+    through the safety layer (``"safe"``) and without it (``"bare"``): median of ``repeat`` runs."""
+    traj = minimum_jerk_trajectory([0.005, -0.052, 0.108], [0.0, 0.05, 0.14], 5.0)
+
+    def replay(safety) -> float:
+        sim = FalconSimulator(start=traj.start)
+        t0 = time.thread_time()
+        log = run_replay(sim, make_controller("adaptive"), traj, safety=safety)
+        return (time.thread_time() - t0) / log.n
+
+    replay(SafetyLimits())  # warm up (kernels, imports)
+    times: dict[str, list[float]] = {"safe": [], "bare": []}
+    for _ in range(repeat):  # interleaved: a load that comes and goes shifts both
+        times["safe"].append(replay(SafetyLimits()))
+        times["bare"].append(replay(None))
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
 def run() -> list[Row]:
     rows: list[Row] = []
     us = 1e6
@@ -61,6 +83,10 @@ def run() -> list[Row]:
     sim.reset(np.array([0.0, 0.0, 0.11]))
     t_sim = per_call(lambda: sim.step(tau), number=3000)
     rows.append(Row("control", "simulator step (1 ms, 4 substeps, sticking friction)", t_sim * us, "us/step"))
+    cyc = _replay_cycle()
+    rows.append(Row("control", "replay cycle through the safety layer (simulator, adaptive; plant, "
+                    "controller, checks, log row; CPU time)", cyc["safe"] * us, "us/cycle",
+                    f"without the safety layer {cyc['bare'] * us:.1f} us"))
 
     res = {}
 
