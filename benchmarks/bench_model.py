@@ -79,6 +79,7 @@ def _one_point(rows: list[Row]) -> None:
     a_j = cpu("a_j", lambda: kin.jacobian(p))
     a_jd = cpu("a_jd", lambda: kin.jacobian_derivative(p, v))
     a_fk = cpu("a_fk", lambda: kin.forward_kinematics(q, near))
+    a_ikj = cpu("a_ikj", lambda: kin.inverse_kinematics_and_jacobian(p))  # IK and J in one call
     # the numpy path the public functions take without numba
     n_ik = cpu("n_ik", lambda: kin._inverse_kinematics_numpy(p), number=300)
     n_j = cpu("n_j", lambda: kin._jacobian_numpy(p), number=300)
@@ -106,6 +107,12 @@ def _one_point(rows: list[Row]) -> None:
     rows.append(Row("model", "one point, public API: IK + J + J_dot + warm FK, CPU time", total, "us",
                     f"wall {total_wall:.2f} us; kernels {kern:.2f} us; numpy path (without FK) "
                     f"{numpy_total:.0f} us", "<= 5 us", verdict(total, 5)))
+    one_call = (a_ikj + a_jd + a_fk) * US
+    one_call_wall = (wall["a_ikj"] + wall["a_jd"] + wall["a_fk"]) * US
+    rows.append(Row("model", "one point, public API: IK and J in one call "
+                    "(inverse_kinematics_and_jacobian) + J_dot + warm FK, CPU time", one_call, "us",
+                    f"wall {one_call_wall:.2f} us; IK + J call {a_ikj * US:.2f} us (two calls "
+                    f"{(a_ik + a_j) * US:.2f} us)", "<= 5 us", verdict(one_call, 5)))
     cm = cpu("cm", lambda: dyn.cartesian_model(p, v))
     cm_np = cpu("cm_np", lambda: dyn._cartesian_model_numpy(p, v), number=300)
     P_vec = dyn.params_vector(dyn.PAPER_PARAMETERS)
