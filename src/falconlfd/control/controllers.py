@@ -559,13 +559,21 @@ class TrackingController(_Measured):
             self._watch_noise(reading, self.dt if math.isnan(self._t_prev) else
                               min(max(reading.t - self._t_prev, 0.0), 5.0 * self.dt))
         h = self._measure(reading)
-        ed = self._ed
-        np.subtract(self._v, xd_d, out=ed)
+        ed = self._ed  # v - xd_d
+        if xd_d.__class__ is np.ndarray and xd_d.dtype == _FLOAT and xd_d.shape == (3,):
+            d0, d1, d2 = xd_d.tolist()  # the loop's reference: element by element on floats
+            v0, v1, v2 = self._v.tolist()
+            ed[0] = e0 = v0 - d0
+            ed[1] = e1 = v1 - d1
+            ed[2] = e2 = v2 - d2
+        else:
+            np.subtract(self._v, xd_d, out=ed)
+            e0, e1, e2 = ed.tolist()
+            d0, d1, d2 = float(xd_d[0]), float(xd_d[1]), float(xd_d[2])
         ed_f = self._ed_f
         if self.rate_filter_hz > 0 and self._filter_primed:
             a = 1.0 - math.exp(-2.0 * math.pi * self.rate_filter_hz * h)
-            e0, e1, e2 = ed.tolist()  # ed_f += a * (ed - ed_f), element by element
-            f0, f1, f2 = ed_f.tolist()
+            f0, f1, f2 = ed_f.tolist()  # ed_f += a * (ed - ed_f), element by element
             ed_f[0] = f0 + a * (e0 - f0)
             ed_f[1] = f1 + a * (e1 - f1)
             ed_f[2] = f2 + a * (e2 - f2)
@@ -573,7 +581,6 @@ class TrackingController(_Measured):
             ed_f[:] = ed
             self._filter_primed = True
         # rest: the reference is still, stiction hides the payload; hold the estimate
-        d0, d1, d2 = _floats3(xd_d)
         speed = math.sqrt(d0 ** 2 + d1 ** 2 + d2 ** 2)
         holding = self.adapt and speed < self.rest_speed
         self._holding = holding
