@@ -92,11 +92,18 @@ def _blocked(traj, controller, ts, wall):
     return log, F, np.array(sig[:n])
 
 
-def test_blocked_mid_replay_pauses_gently_and_resumes_when_released(reach):
+@pytest.fixture(scope="module")
+def blocked_mid(reach):
+    """The impedance mode on ``reach``, blocked at its middle by a wall that lets go at 2.5 s:
+    one run for the two tests that read it (the controller, the log, the wall's force, sigma)."""
     ts = TimeScale()
     ctl = ImpedanceController.for_task(reach, time_scale=ts)
     wall = _wall_at_middle(reach, t_off=2.5)  # the hand lets go at 2.5 s
-    log, F, sig = _blocked(reach, ctl, ts, wall)
+    return (ctl, *_blocked(reach, ctl, ts, wall))
+
+
+def test_blocked_mid_replay_pauses_gently_and_resumes_when_released(reach, blocked_mid):
+    ctl, log, F, sig = blocked_mid
     t = log.plant_t
     touch = float(t[np.flatnonzero(F > 0)[0]])
     stop = float(t[np.flatnonzero((t >= touch) & (sig == 0.0))[0]])
@@ -150,12 +157,10 @@ def test_blocked_across_a_sideways_path_the_direction_test_catches_it_early(obst
     assert np.linalg.norm(log.truth_x[-1] - traj.end) < 2e-3
 
 
-def test_the_plain_law_pushes_harder(reach):
+def test_the_plain_law_pushes_harder(reach, blocked_mid):
     ts = TimeScale()
-    wall = _wall_at_middle(reach, t_off=2.5)
-    _, F_plain, _ = _blocked(reach, make_controller("adaptive"), ts, wall)
-    ts2 = TimeScale()
-    _, F_imp, _ = _blocked(reach, ImpedanceController.for_task(reach, time_scale=ts2), ts2, wall)
+    _, F_plain, _ = _blocked(reach, make_controller("adaptive"), ts, _wall_at_middle(reach, t_off=2.5))
+    F_imp = blocked_mid[2]  # the impedance mode against the same wall
     assert F_plain.max() > 1.5 * F_imp.max()
 
 
