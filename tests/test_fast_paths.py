@@ -35,3 +35,27 @@ def test_new_reading_is_the_dataclass_reading():
         pass
     else:
         raise AssertionError("a reading must stay frozen")
+
+
+def test_wall_force_and_f_ext_are_the_numpy_formulas_bit_for_bit():
+    from falconlfd.obstacles import HandWall, Wall
+    from falconlfd.units import NEWTON_METRES_PER_COUNT
+
+    rng = np.random.default_rng(1)
+    for i in range(2000):
+        n = rng.normal(size=3)
+        if i % 7 == 0:
+            n[rng.integers(3)] = 0.0  # zero components: the signs of the zero forces
+        w = Wall(point=tuple(rng.uniform(-0.05, 0.05, 3)), normal=tuple(n),
+                 stiffness=float(rng.uniform(100, 5000)), damping=float(rng.uniform(0, 10)), t_on=0.1, t_off=5.0)
+        x, v, t = rng.uniform(-0.06, 0.06, 3), rng.normal(size=3) * 0.1, float(rng.uniform(0, 6))
+        want = np.zeros(3)  # the formulas of the numpy version, on numpy scalars
+        m, p = w.normal, w.point
+        delta = (p[0] - x[0]) * m[0] + (p[1] - x[1]) * m[1] + (p[2] - x[2]) * m[2]
+        if w.t_on <= t < w.t_off and delta > 0.0:
+            f = max(0.0, w.stiffness * delta - w.damping * (v[0] * m[0] + v[1] * m[1] + v[2] * m[2]))
+            want = np.array([f * m[0], f * m[1], f * m[2]])
+        for got, expect in ((w.force(t, x, v), want), (w(t, x, v), -want / NEWTON_METRES_PER_COUNT),
+                            (w.force(t, list(x), tuple(v)), want),
+                            (HandWall(w, 10.0)(t, x, v), -want / NEWTON_METRES_PER_COUNT)):
+            np.testing.assert_array_equal(got.view(np.int64), expect.view(np.int64))

@@ -35,6 +35,27 @@ def _vec(name: str, v) -> tuple[float, float, float]:
     return tuple(float(c) for c in arr)
 
 
+def _components(a) -> tuple:
+    """The three components of a point or velocity: floats of a float 3-vector (``tolist``),
+    else ``a[0], a[1], a[2]`` as given."""
+    if a.__class__ is np.ndarray and a.shape == (3,) and a.dtype == np.float64:
+        return a.tolist()
+    return a[0], a[1], a[2]
+
+
+#: -np.zeros(3) / NEWTON_METRES_PER_COUNT: the f_ext of no force (negative zeros).
+_NO_F_EXT = (-0.0 / NEWTON_METRES_PER_COUNT,) * 3
+
+
+def _f_ext(f) -> np.ndarray:
+    """``-np.array(f) / NEWTON_METRES_PER_COUNT`` (None: no force), element by element: the
+    negation, then the division."""
+    if f is None:
+        return np.array(_NO_F_EXT)
+    return np.array([-f[0] / NEWTON_METRES_PER_COUNT, -f[1] / NEWTON_METRES_PER_COUNT,
+                     -f[2] / NEWTON_METRES_PER_COUNT])
+
+
 def _check(stiffness: float, damping: float, t_on: float, t_off: float) -> None:
     if not (math.isfinite(stiffness) and stiffness > 0):
         raise InputError(f"stiffness must be a positive number of N/m, got {stiffness!r}")
@@ -67,19 +88,30 @@ class Wall:
 
     def force(self, t: float, x, v) -> np.ndarray:
         """Force on the effector (N), shape (3,)."""
+        f = self._force3(t, x, v)
+        return np.zeros(3) if f is None else np.array(f)
+
+    def _force3(self, t: float, x, v) -> tuple[float, float, float] | None:
+        """:meth:`force`'s three components as floats, None for no force (zeros); the plants call
+        the wall at every physics step (MuJoCo: four a cycle), so on floats, not numpy scalars."""
         if not (self.t_on <= t < self.t_off):
-            return np.zeros(3)
-        n = self.normal
-        delta = (self.point[0] - x[0]) * n[0] + (self.point[1] - x[1]) * n[1] + (self.point[2] - x[2]) * n[2]
+            return None
+        n0, n1, n2 = self.normal
+        p = self.point
+        x0, x1, x2 = _components(x)
+        delta = (p[0] - x0) * n0 + (p[1] - x1) * n1 + (p[2] - x2) * n2
         if delta <= 0.0:
-            return np.zeros(3)
-        vn = v[0] * n[0] + v[1] * n[1] + v[2] * n[2]
+            return None
+        v0, v1, v2 = _components(v)
+        vn = v0 * n0 + v1 * n1 + v2 * n2
         f = max(0.0, self.stiffness * delta - self.damping * vn)
-        return np.array([f * n[0], f * n[1], f * n[2]])
+        return f * n0, f * n1, f * n2
 
     def __call__(self, t: float, x, v) -> np.ndarray:
         """The plant's ``f_ext``: minus the force on the effector, in counts/m."""
-        return -self.force(t, x, v) / NEWTON_METRES_PER_COUNT
+        if type(self).force is not Wall.force:  # a subclass's own force
+            return -self.force(t, x, v) / NEWTON_METRES_PER_COUNT
+        return _f_ext(self._force3(t, x, v))
 
 
 @dataclass(frozen=True)
@@ -101,6 +133,7 @@ class HeldPoint:
         if not (self.t_on <= t < self.t_off):
             return np.zeros(3)
         p = self.point
+        x, v = _components(x), _components(v)
         return np.array([-self.stiffness * (x[i] - p[i]) - self.damping * v[i] for i in range(3)])
 
     def __call__(self, t: float, x, v) -> np.ndarray:
@@ -126,13 +159,23 @@ class HandWall:
 
     def force(self, t: float, x, v) -> np.ndarray:
         """Force on the effector (N), shape (3,)."""
+        f = self._force3(t, x, v)
+        return np.zeros(3) if f is None else np.array(f)
+
+    def _force3(self, t: float, x, v) -> tuple[float, float, float] | None:
         if self.touched_at is not None and t >= self.touched_at + self.hold:
-            return np.zeros(3)
-        f = self.wall.force(t, x, v)
-        if self.touched_at is None and np.any(f != 0.0):
+            return None
+        wall = self.wall
+        if type(wall).force is not Wall.force:  # a subclass's own force
+            f = tuple(wall.force(t, x, v).tolist())
+        else:
+            f = wall._force3(t, x, v)
+        if self.touched_at is None and f is not None and (f[0] != 0.0 or f[1] != 0.0 or f[2] != 0.0):
             self.touched_at = float(t)
         return f
 
     def __call__(self, t: float, x, v) -> np.ndarray:
         """The plant's ``f_ext``: minus the force on the effector, in counts/m."""
-        return -self.force(t, x, v) / NEWTON_METRES_PER_COUNT
+        if type(self).force is not HandWall.force:  # a subclass's own force
+            return -self.force(t, x, v) / NEWTON_METRES_PER_COUNT
+        return _f_ext(self._force3(t, x, v))
