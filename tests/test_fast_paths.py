@@ -47,7 +47,8 @@ def test_wall_force_and_f_ext_are_the_numpy_formulas_bit_for_bit():
         if i % 7 == 0:
             n[rng.integers(3)] = 0.0  # zero components: the signs of the zero forces
         w = Wall(point=tuple(rng.uniform(-0.05, 0.05, 3)), normal=tuple(n),
-                 stiffness=float(rng.uniform(100, 5000)), damping=float(rng.uniform(0, 10)), t_on=0.1, t_off=5.0)
+                 stiffness=float(rng.uniform(100, 5000)), damping=float(rng.uniform(0, 10)),
+                 t_on=0.1, t_off=5.0)
         x, v, t = rng.uniform(-0.06, 0.06, 3), rng.normal(size=3) * 0.1, float(rng.uniform(0, 6))
         want = np.zeros(3)  # the formulas of the numpy version, on numpy scalars
         m, p = w.normal, w.point
