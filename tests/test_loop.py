@@ -489,3 +489,53 @@ def test_the_writer_buffer_is_bounded_and_errors_reach_the_loop():
     with pytest.raises(OSError):
         w.close()
     assert w.recorder.closed == 1
+
+
+class _OvershootClock(FakeClock):
+    """A fake clock whose sleeps return ``overshoot_ns`` late (a spin, ``spin_ns`` past the
+    rest, returns on time); counts the time spent spinning."""
+
+    def __init__(self, overshoot_ns: int) -> None:
+        super().__init__()
+        self.overshoot_ns = overshoot_ns
+        self.spun_ns = 0
+
+    def sleep_until_ns(self, t_ns: int, spin_ns: int = 0) -> int:
+        start = self.t_ns
+        rest = t_ns - start - spin_ns
+        if rest > 0:  # a sleep: it wakes late
+            self.t_ns = start + rest + self.overshoot_ns
+        if self.t_ns < t_ns:  # the spin: on time
+            self.spun_ns += t_ns - self.t_ns
+            self.t_ns = int(t_ns)
+        return self.t_ns
+
+
+def test_the_pacer_spins_only_as_long_as_its_sleeps_overshoot():
+    """The busy-wait lead follows the sleep's overshoot (1.5 x its recent worst + 80 us), within
+    [80 us, spin]: every deadline is still met exactly while a sleep overshoots by less than
+    the lead; a longer overshoot lengthens the lead at once; spin 0 stays a pure sleep."""
+    from falconlfd.loop._realtime import MIN_SPIN, SPIN, _Pacer
+
+    clock = _OvershootClock(overshoot_ns=30_000)
+    pacer = _Pacer(0.001, True, clock=clock)
+    assert pacer.lead_ns == int(SPIN * 1e9)  # starts at the longest lead
+    pacer.start()
+    for k in range(5000):
+        if k == 3000:
+            clock.spun_ns = 0  # the steady state: the last 2 s
+        now = pacer.wait()
+        assert now == pacer.deadline  # on time: the spin covered the overshoot
+    assert pacer.lead_ns == pytest.approx(1.5 * 30_000 + MIN_SPIN * 1e9, abs=2_000)
+    fixed = 2000 * (SPIN * 1e9 - 30_000)  # what the fixed lead spun in the same 2 s
+    assert clock.spun_ns < 0.3 * fixed
+    clock.overshoot_ns = 250_000  # a loaded machine: the sleeps come back later
+    late = [pacer.wait() - pacer.deadline for _ in range(20)]
+    assert late[0] > 0  # the first long overshoot is late by what the lead did not cover ...
+    assert all(x == 0 for x in late[1:])  # ... then the lead has grown to cover it
+    assert pacer.lead_ns == int(SPIN * 1e9)  # capped at spin
+
+    sleeper = _Pacer(0.001, True, spin=0.0, clock=_OvershootClock(overshoot_ns=30_000))
+    sleeper.start()
+    assert all(sleeper.wait() - sleeper.deadline == 30_000 for _ in range(100))  # never spins
+    assert sleeper.lead_ns == 0 and sleeper.clock.spun_ns == 0

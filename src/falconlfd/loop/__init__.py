@@ -9,9 +9,10 @@ into ``KeyboardInterrupt`` while it lasts, when it runs in the main thread).
 
 Timing. For a plant in virtual time (``plant.realtime`` False, the simulator) the loop runs
 as fast as it computes. For a device it holds the period with a *sleep-then-spin*
-schedule: ``time.sleep`` until ``spin`` seconds before the deadline, then a busy wait on
-the clock (``clock``, default ``time.perf_counter_ns``; tests inject a
-:class:`~falconlfd.clock.FakeClock`). Cycle ``k`` is due at ``t0 + k dt``; a loop more
+schedule: ``time.sleep`` until a lead before the deadline, then a busy wait on the clock
+(``clock``, default ``time.perf_counter_ns``; tests inject a
+:class:`~falconlfd.clock.FakeClock`); the lead follows the sleep's overshoot, at most
+``spin`` seconds (``_Pacer.lead_ns``). Cycle ``k`` is due at ``t0 + k dt``; a loop more
 than :data:`MAX_BEHIND` periods behind skips the slots passed (no burst), and a deadline
 counts as missed when its cycle starts more than :data:`LATE_FRACTION` of a period late or
 is skipped (:meth:`RunLog.period_stats`). While a real-time run lasts, the garbage collector is disabled

@@ -17,8 +17,16 @@ from collections.abc import Callable, Iterator
 
 from ..clock import SYSTEM_CLOCK, as_clock
 
-#: Default lead time of the busy wait before each deadline (s).
+#: Default lead time of the busy wait before each deadline (s): the longest; the pacer
+#: shortens it to what the machine's sleep overshoots (:data:`MIN_SPIN` at least).
 SPIN = 0.0004
+#: The shortest busy-wait lead (s) the pacer's adaptation goes down to.
+MIN_SPIN = 0.00008
+#: The lead is this many times the sleep's recent worst overshoot (plus :data:`MIN_SPIN`).
+SPIN_MARGIN = 1.5
+#: Per-cycle decay of the recent worst overshoot (its peak halves in about 0.7 s at 1 kHz).
+SPIN_DECAY = 0.999
+_SPIN_ONLY = 1 << 62  # a lead longer than any wait: sleep_until_ns only spins
 #: When a real-time loop falls this many periods behind, it re-anchors its schedule
 #: instead of running a burst of back-to-back cycles.
 MAX_BEHIND = 3
@@ -198,6 +206,16 @@ class _Pacer:
         skipped slot is a missed deadline.
     clock : Clock
         Where the time comes from (:mod:`falconlfd.clock`).
+    spin_ns : int
+        The longest busy-wait lead before a deadline (ns), ``spin``.
+    lead_ns : int
+        The lead now: the pacer sleeps until ``lead_ns`` before the deadline, then spins.
+        It starts at ``spin_ns`` and follows the sleep's overshoot (how long after the
+        wake-up time the sleep returned): :data:`SPIN_MARGIN` times its recent worst
+        (a peak decaying by :data:`SPIN_DECAY` a cycle) plus :data:`MIN_SPIN`, within
+        ``[min(MIN_SPIN, spin), spin]``. On a quiet machine a sleep overshoots by tens of
+        microseconds, so the loop spins about a tenth of each period instead of 40 %; a
+        loaded machine's longer overshoots lengthen the lead again at once.
     """
 
     def __init__(self, dt: float, realtime: bool, spin: float = SPIN, clock=None) -> None:
@@ -205,6 +223,10 @@ class _Pacer:
         self.dt_ns = int(round(dt * 1e9))
         self.realtime = bool(realtime)
         self.spin_ns = int(spin * 1e9)
+        self.min_lead_ns = min(int(MIN_SPIN * 1e9), self.spin_ns)
+        self.lead_ns = self.spin_ns
+        # the sleep's recent worst overshoot (ns), from the value that gives the lead spin_ns
+        self._over_ns = (self.spin_ns - self.min_lead_ns) / SPIN_MARGIN
         self.deadline = self.clock.now_ns()
         self.t0 = self.deadline
         self.slot = 0
@@ -236,4 +258,16 @@ class _Pacer:
             self.skipped += skip
             self.deadline += skip * dt_ns
             return now
-        return self.clock.sleep_until_ns(self.deadline, self.spin_ns)
+        lead = self.lead_ns
+        wake = self.deadline - lead
+        clock = self.clock
+        if now < wake:  # sleep until the lead, then spin the rest
+            woke = clock.sleep_until_ns(wake, 0)
+            over = float(woke - wake)
+            peak = self._over_ns * SPIN_DECAY
+            self._over_ns = over if over > peak else peak
+            lead = int(SPIN_MARGIN * self._over_ns) + self.min_lead_ns
+            self.lead_ns = self.spin_ns if lead > self.spin_ns else lead
+            if woke >= self.deadline:
+                return woke
+        return clock.sleep_until_ns(self.deadline, _SPIN_ONLY)

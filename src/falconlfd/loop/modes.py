@@ -105,7 +105,8 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     realtime_priority : int or None
         SCHED_FIFO priority tried for real-time plants (best effort); None to skip.
     spin : float
-        Busy-wait lead before each deadline (s), real-time plants only.
+        Longest busy-wait lead before each deadline (s), real-time plants only; the pacer
+        shortens it to what the sleep overshoots (0: sleep only).
     time_scale : TimeScale, optional
         Replay through this clock (:class:`falconlfd.timescale.TimeScale`): each trajectory
         row advances it by ``dt`` and takes the reference at its ``tau`` by the chain rule,
