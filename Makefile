@@ -46,8 +46,8 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 
-# the suite on one pytest-xdist worker per core this process may use (its CPU affinity; in-process
-# on one core: tests/conftest.py); a module with an expensive module fixture stays on one worker
+# the suite on pytest-xdist workers, one more than the cores this process may use (its CPU
+# affinity; in-process on one core: tests/conftest.py); a module with an expensive module fixture stays on one worker
 # (xdist_group). A single file or test: `$(PY) -m pytest tests/test_x.py` (no workers).
 test: lint browser
 	$(PY) -m pytest -q -n auto --dist loadgroup

@@ -36,11 +36,14 @@ def _no_installed_profiles(tmp_path_factory):
 
 
 def pytest_xdist_auto_num_workers(config):
-    """``-n auto`` (``make test``): one pytest-xdist worker per core this process may run on,
-    i.e. its CPU affinity (``taskset``), where xdist itself counts psutil's physical cores of
-    the machine; on a single core none, the suite running in-process as without xdist (a
-    worker would only add its start-up). ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides when set."""
+    """``-n auto`` (``make test``): one pytest-xdist worker more than the cores this process
+    may run on, i.e. its CPU affinity (``taskset``), where xdist itself counts psutil's
+    physical cores of the machine. The suite waits for a third of its time (real-time
+    sessions at 1 kHz, the browser, a study's cluster starting, the CLI's children): on 2
+    cores 2 workers used 139 % of the CPU (160 s), 3 workers 128 s, 4 no better (131 s).
+    On a single core none, the suite running in-process as without xdist (a worker would
+    only add its start-up). ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides when set."""
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
         return None
     n = len(os.sched_getaffinity(0))
-    return n if n > 1 else 0
+    return n + 1 if n > 1 else 0

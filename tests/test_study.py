@@ -12,6 +12,10 @@ from falconlfd.cli import main
 from falconlfd.errors import InputError
 from falconlfd.study import StudyGrid, cases_of, run_study
 
+# the suite's slowest tests (a dask cluster of processes each): scheduled with the groups at
+# the start of a run on workers rather than last in file order (a 20 s tail on one worker)
+pytestmark = pytest.mark.xdist_group("study")
+
 # 5 s of excitation, the least the study takes: the identified case's estimate without a toy is
 # -0.4 g (the test asks under 5 g), as with 8 s
 ARGS = ["--toys", "40", "--mismatch", "1.2", "--noise", "0.5", "--seeds", "1", "--plants", "sim",
