@@ -24,8 +24,8 @@ SPIN = 0.0004
 MIN_SPIN = 0.00008
 #: The lead is this many times the sleep's recent worst overshoot (plus :data:`MIN_SPIN`).
 SPIN_MARGIN = 1.5
-#: Per-cycle decay of the recent worst overshoot (its peak halves in about 0.7 s at 1 kHz).
-SPIN_DECAY = 0.999
+#: Per-cycle decay of the recent worst overshoot (its peak halves in about 0.14 s at 1 kHz).
+SPIN_DECAY = 0.995
 _SPIN_ONLY = 1 << 62  # a lead longer than any wait: sleep_until_ns only spins
 #: When a real-time loop falls this many periods behind, it re-anchors its schedule
 #: instead of running a burst of back-to-back cycles.
@@ -212,10 +212,11 @@ class _Pacer:
         The lead now: the pacer sleeps until ``lead_ns`` before the deadline, then spins.
         It starts at ``spin_ns`` and follows the sleep's overshoot (how long after the
         wake-up time the sleep returned): :data:`SPIN_MARGIN` times its recent worst
-        (a peak decaying by :data:`SPIN_DECAY` a cycle) plus :data:`MIN_SPIN`, within
-        ``[min(MIN_SPIN, spin), spin]``. On a quiet machine a sleep overshoots by tens of
-        microseconds, so the loop spins about a tenth of each period instead of 40 %; a
-        loaded machine's longer overshoots lengthen the lead again at once.
+        (a peak decaying by :data:`SPIN_DECAY` a cycle; an overshoot beyond ``spin``,
+        which no lead would cover, is not counted) plus :data:`MIN_SPIN`, within
+        ``[min(MIN_SPIN, spin), spin]``. A sleep overshoots by tens of microseconds, so
+        the loop spins about a tenth of each period instead of 40 %; longer overshoots
+        lengthen the lead again at once.
     """
 
     def __init__(self, dt: float, realtime: bool, spin: float = SPIN, clock=None) -> None:
@@ -265,7 +266,8 @@ class _Pacer:
             woke = clock.sleep_until_ns(wake, 0)
             over = float(woke - wake)
             peak = self._over_ns * SPIN_DECAY
-            self._over_ns = over if over > peak else peak
+            # an overshoot beyond the longest lead says nothing of the lead needed (none covers it)
+            self._over_ns = over if peak < over <= self.spin_ns else peak
             lead = int(SPIN_MARGIN * self._over_ns) + self.min_lead_ns
             self.lead_ns = self.spin_ns if lead > self.spin_ns else lead
             if woke >= self.deadline:
