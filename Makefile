@@ -15,14 +15,15 @@ OUT ?= out/paper
 
 .PHONY: demo test lint bench install browser screenshots clean
 
-# The install also compiles the numba kernels the loop, the controllers and the fit use into
-# numba's cache (the app's warm-up: a few runs on the simulator in virtual time), once, rather
-# than in each test worker at the same time.
+# The install also compiles the numba kernels into numba's cache (src/falconlfd/_warm.py: the
+# app's warm-up, the other controllers, the impedance mode, the Cartesian model and the batch
+# kinematics, on the simulator in virtual time), once, rather than in each test worker at the
+# same time.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,switch,primitives,test]'
-	$(PY) -c 'from falconlfd.app._devices import warm_up; warm_up()'
+	$(PY) -c 'from falconlfd._warm import warm_kernels; warm_kernels()'
 	$(PY) -m compileall -q src
 	touch $(STAMP)
 
