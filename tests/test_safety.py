@@ -431,9 +431,11 @@ def test_a_new_wrapper_does_not_clear_a_latched_stop():
 
 
 @pytest.mark.parametrize("tau", [np.array([500.0]), 500.0, np.full((3, 1), 500.0), [1.0, 2.0, 3.0, 4.0],
-                                 ["a", "b", "c"]])
+                                 ["a", "b", "c"], [10**400, 0, 0]])
 def test_torque_must_be_three_numbers(tau):
-    # a scalar or a (1,) array used to be broadcast to all three motors
+    # a scalar or a (1,) array used to be broadcast to all three motors; an int beyond a
+    # float's range raised OverflowError through the safety layer (no latch, the previous
+    # torque left on the motors)
     dev = device()
     safe = SafePlant(dev)
     safe.reset()

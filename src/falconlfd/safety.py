@@ -304,7 +304,7 @@ class SafePlant(PlantBase):
                                                                               or len(tau) != 3):
                 raise ValueError(f"shape {np.shape(tau)}, not (3,)")
             t[:] = tau
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, OverflowError) as exc:  # an int beyond float: OverflowError
             self.trip("torque", f"the torque command is not three numbers ({exc})", cause=exc)
         # scalar checks on the three elements (np.all(np.isfinite) and np.clip cost 5 and 3 us)
         t0, t1, t2 = t.tolist()
