@@ -196,6 +196,17 @@ def test_fk_errors():
         kin.forward_kinematics(q, max_halvings=-1)
     with pytest.raises(InputError, match="continuation_steps must be non-negative"):
         kin.forward_kinematics(q, continuation_steps=-1)
+    # the kernels count in int64: an int beyond it reached them as uint64 (a ConvergenceError
+    # "after 18446744073709551616 iterations", or none at all from a point that converges)
+    # or raised OverflowError
+    for name in ("max_iter", "max_halvings", "continuation_steps"):
+        for n in (2**63, 10**30, kin.FK_COUNT_MAX + 1):
+            with pytest.raises(InputError, match=f"{name} must be at most 2147483647"):
+                kin.forward_kinematics(q, **{name: n})
+        with pytest.raises(InputError, match=f"{name} must be an integer"):
+            kin.forward_kinematics(q, **{name: float("inf")})
+    np.testing.assert_allclose(kin.forward_kinematics(q, max_iter=kin.FK_COUNT_MAX), [0.03, 0.03, 0.15],
+                               atol=1e-12)
 
 
 def test_unreachable_guess_falls_back_to_home():

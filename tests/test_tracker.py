@@ -60,6 +60,8 @@ def test_settings_are_checked():
         FKSettings(max_iter=0)
     with pytest.raises(InputError, match="max_halvings must be an integer"):
         FKSettings(max_halvings=1.5)
+    with pytest.raises(InputError, match="max_halvings must be at most 2147483647"):
+        FKSettings(max_halvings=2**63)  # the tracker's kernel counts in int64
     with pytest.raises(InputError, match="settings must be an FKSettings"):
         EncoderTracker(settings={"tol": 1e-9})
     with pytest.raises(InputError, match="guess must be a finite point"):

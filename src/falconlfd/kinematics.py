@@ -81,6 +81,7 @@ __all__ = [
     "FKResult",
     "FKSettings",
     "FK_SETTINGS",
+    "FK_COUNT_MAX",
     "leg_angles",
     "inverse_kinematics",
     "jacobian",
@@ -441,6 +442,12 @@ def _jacobian_derivative_numpy(p, v) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------
 # forward kinematics (public)
+#: Largest ``max_iter``, ``max_halvings`` and ``continuation_steps`` of forward kinematics:
+#: the compiled kernels count in int64 (``max_iter + 1`` must not wrap; an int beyond
+#: int64 reached them as uint64 or raised OverflowError).
+FK_COUNT_MAX = 2**31 - 1
+
+
 @dataclass(frozen=True)
 class FKSettings:
     """Solver constants of forward kinematics, in one place for every user.
@@ -476,6 +483,8 @@ class FKSettings:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
                 raise InputError(f"{name} must be an integer of at least {low}, got {v!r}")
+            if v > FK_COUNT_MAX:
+                raise InputError(f"{name} must be at most {FK_COUNT_MAX}, got {v!r}")
 
 
 #: The solver constants every forward kinematics in the package uses by default.
@@ -519,13 +528,24 @@ def _check_fk_args(q, guess, tol, max_iter, max_halvings, continuation_steps=0):
             raise InputError(f"guess must be a finite point of shape (3,), got {guess!r}")
     if not (tol > 0.0):
         raise InputError(f"tol must be positive, got {tol!r}")
-    if int(max_iter) < 1:
+    if _count("max_iter", max_iter) < 1:
         raise InputError(f"max_iter must be at least 1, got {max_iter!r}")
-    if int(max_halvings) < 0:
+    if _count("max_halvings", max_halvings) < 0:
         raise InputError(f"max_halvings must be non-negative, got {max_halvings!r}")
-    if int(continuation_steps) < 0:
+    if _count("continuation_steps", continuation_steps) < 0:
         raise InputError(f"continuation_steps must be non-negative, got {continuation_steps!r}")
     return q, g
+
+
+def _count(name: str, v) -> int:
+    """``int(v)`` for a solver count, at most :data:`FK_COUNT_MAX` (an InputError otherwise)."""
+    try:
+        n = int(v)
+    except (TypeError, ValueError, OverflowError):  # None, a string, NaN, inf
+        raise InputError(f"{name} must be an integer, got {v!r}") from None
+    if n > FK_COUNT_MAX:
+        raise InputError(f"{name} must be at most {FK_COUNT_MAX}, got {v!r}")
+    return n
 
 
 def forward_kinematics_result(q: ArrayLike, guess: ArrayLike | None = None, *,
@@ -602,7 +622,9 @@ def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: flo
     if _fk_point is None:
         _load_fast()
     if (_fk_point and type(q) is _ndarray and q.shape == _S3 and q.dtype is _F64 and type(tol) is float
-            and type(max_iter) is int and type(max_halvings) is int and type(continuation_steps) is int):
+            and type(max_iter) is int and type(max_halvings) is int and type(continuation_steps) is int
+            and max_iter <= FK_COUNT_MAX and max_halvings <= FK_COUNT_MAX
+            and continuation_steps <= FK_COUNT_MAX):
         # the first attempt from the guess in one compiled call, which also checks that the
         # input is finite and the constants in range; anything else (a bad argument, no
         # convergence, the continuation retry) takes the checked path below
@@ -612,7 +634,7 @@ def forward_kinematics(q: ArrayLike, guess: ArrayLike | None = None, *, tol: flo
             try:
                 if _fk_point(q, g, tol, max_iter, max_halvings, continuation_steps, p):
                     return p
-            except OverflowError:  # an int beyond int64: the checked path says which
+            except OverflowError:  # a negative int beyond int64: the checked path says which
                 pass
     r = forward_kinematics_result(q, guess, tol=tol, max_iter=max_iter, max_halvings=max_halvings,
                                   continuation_steps=continuation_steps)
