@@ -248,6 +248,16 @@ def test_stalled_link_raises_and_writes_zero():
     assert dev.link.commands[-1].zero
 
 
+def test_a_stalled_link_says_each_wait_as_it_is():
+    # the default reply_timeout, 1.5 ms a packet (the message read "2 ms each")
+    dev = emulated_falcon(seed=0, homed=True)
+    dev.reset()
+    dev.step(np.zeros(3))
+    dev.link.inject("stall")
+    with pytest.raises(LinkStalledError, match=r"no valid reply for 3 packets in a row \(1\.5 ms each;"):
+        dev.step(np.array([300.0, 300.0, 300.0]))
+
+
 def test_unplug_raises_and_tries_zero():
     dev = _ready()
     dev.step(np.array([300.0, 0.0, 0.0]))

@@ -563,5 +563,5 @@ class FalconDevice(PlantBase):
             zero = f"zero torque could not be sent ({exc})"
         raise LinkStalledError(
             f"{self.name}: no valid reply for {self.retries + 1} packets in a row "
-            f"({self.reply_timeout * 1e3:.0f} ms each; {self.stats.malformed} malformed so far): the link "
+            f"({self.reply_timeout * 1e3:g} ms each; {self.stats.malformed} malformed so far): the link "
             f"stalled; {zero}. Check the USB cable and the power supply")
