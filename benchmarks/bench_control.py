@@ -102,7 +102,8 @@ def run() -> list[Row]:
                     f"{per * len(r.runs):.1f} s simulated; demo + fit {fit:.2f} s",
                     "< 5 s", verdict(r.timings["simulations"], 5.0)))
     with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "falconlfd.cli", "experiment", "paper", "--out", out]
+        # --force: the second run replaces the first's outputs (without it, it exits 2)
+        cmd = [sys.executable, "-m", "falconlfd.cli", "experiment", "paper", "--out", out, "--force"]
         times = []
         for _ in range(2):
             t0 = time.perf_counter()
