@@ -211,6 +211,30 @@ def test_a_signal_in_the_exit_path_of_replay_keeps_the_run_log(short_traj, tmp_p
     assert RunLog.load(out_log).meta["stop_reason"] == "interrupted"
 
 
+def test_a_second_signal_while_replay_saves_the_interrupted_run_log_is_held_off(short_traj, tmp_path, capsys,
+                                                                               monkeypatch):
+    """A second Ctrl-C, or the copy ``timeout`` sends to the process group, while the CLI wrote
+    the interrupted run's log cut the write short: the run log was lost."""
+    import os
+
+    from falconlfd.loop import runlog
+
+    sent = _signal_in_the_exit_path(monkeypatch, signal.SIGINT)  # the first: the run is interrupted
+    save = runlog.RunLog.save
+
+    def save_with_a_signal(self, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)  # the second, as the log is written
+        return save(self, *args, **kwargs)
+
+    monkeypatch.setattr(runlog.RunLog, "save", save_with_a_signal)
+    out_log = tmp_path / "r.h5"
+    got = main(["replay", str(short_traj), "--device", "sim", "-o", str(out_log), "--no-status"])
+    err = capsys.readouterr().err
+    assert sent and got == 130, err
+    assert "the run log so far (" in err
+    assert RunLog.load(out_log).meta["stop_reason"] == "interrupted"
+
+
 def test_replay_without_an_approach_far_from_the_start_names_the_option(long_traj, tmp_path, capsys):
     """The hint said "approach=2.0 s", the API's spelling, not the option a user types."""
     assert main(["replay", str(long_traj), "--device", "sim", "--approach", "0", "--no-status",

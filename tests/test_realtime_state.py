@@ -91,6 +91,42 @@ def test_an_interrupt_during_the_setup_restores_the_process_state(monkeypatch):
     assert gc.isenabled()  # ... and is on again
 
 
+class _SignallingLibc(_Libc):
+    """A libc whose munlockall (the slow first step of the restore) receives a SIGTERM, as a
+    run's restore does when ``timeout`` sends its second copy to the process group."""
+
+    def munlockall(self):
+        import os
+        import signal
+
+        os.kill(os.getpid(), signal.SIGTERM)
+        return super().munlockall()
+
+
+@pytest.mark.parametrize("ended", ["interrupted", "by itself"])
+def test_a_signal_while_the_real_time_state_is_restored_is_held_off(monkeypatch, ended):
+    """Raised there, it replaced the run's own interrupt (the one that carries the run log:
+    `timeout 6 falconlfd replay ... --realtime` lost it 2 runs in 3) and left the GC off."""
+    from falconlfd.loop import _realtime
+
+    monkeypatch.setattr(_realtime, "_libc", lambda: _SignallingLibc(0, 0))
+    gc.enable()
+    late: list[str] = []
+    with _realtime.signals_as_interrupt():  # SIGTERM raises KeyboardInterrupt, as in the CLI
+        if ended == "interrupted":
+            with pytest.raises(KeyboardInterrupt, match="the run's own"), \
+                    _realtime_context(True, None, {}, noted=late):
+                raise KeyboardInterrupt("the run's own")
+        else:
+            with _realtime_context(True, None, {}, noted=late):
+                pass
+        assert late == ["SIGTERM"] and gc.isenabled()
+        # without a list to note it in, a signal after a run that ended by itself interrupts
+        with pytest.raises(KeyboardInterrupt, match="signal SIGTERM"), _realtime_context(True, None, {}):
+            pass
+    assert gc.isenabled()
+
+
 def _locked_kib() -> int | None:
     try:
         with open("/proc/self/status") as f:

@@ -372,6 +372,7 @@ def record(
     from ..demonstration import MOVING_SPEED
     from ..device import hand_from_file, scripted_session
     from ..loop import PHASE_RECORDING, run_record
+    from ..loop._realtime import _signals_deferred
     from ..plant import PlantError
     from ..safety import SafePlant, SafetyLimits
     from ..storage import DemonstrationRecorder, journal_path_for
@@ -440,11 +441,12 @@ def record(
                              start=start if keyboard else None, limit=RECORD_LIMIT,
                              stop=stop, wait_timeout=wait_timeout, safety=safe, on_cycle=on_cycle)
         except KeyboardInterrupt as exc:
-            line.done()
-            kept = _kept_recording(recorder, output)
-            run_log = getattr(exc, "run_log", None)
-            if log_path is not None and run_log is not None and run_log.n:
-                kept.append(f"the run log so far ({run_log.n} cycles) in {_save_log(run_log, log_path)}")
+            with _signals_deferred():  # a second Ctrl-C (or timeout's copy to the group) must not lose it
+                line.done()
+                kept = _kept_recording(recorder, output)
+                run_log = getattr(exc, "run_log", None)
+                if log_path is not None and run_log is not None and run_log.n:
+                    kept.append(f"the run log so far ({run_log.n} cycles) in {_save_log(run_log, log_path)}")
             raise _interrupted(exc, kept) from None
         except PlantError as exc:  # a safety stop or a device failure mid-run: exit 3, keep the log
             error = exc
@@ -572,6 +574,7 @@ def replay(
     from ..control import make_controller
     from ..dynamics import PAPER_PARAMETERS
     from ..loop import run_replay
+    from ..loop._realtime import _signals_deferred
     from ..loop.summary import payload_bounds, tracking_error
     from ..plant import PlantError
     from ..profile import device_serial, find_profile, load_profile
@@ -695,14 +698,15 @@ def replay(
         log = run_replay(plant, ctrl, traj, approach=approach, settle=settle, safety=safe,
                          on_cycle=on_cycle, time_scale=time_scale)
     except KeyboardInterrupt as exc:
-        line.done()
-        part = getattr(exc, "run_log", None)
-        kept = []
-        if part is not None and part.n:
-            annotate(part)
-            kept.append(f"the run log so far ({part.n} cycles, {part.n * part.dt:.3f} s) in "
-                        f"{_save_log(part, out)}")
-        _close(safe, line)
+        with _signals_deferred():  # a second Ctrl-C (or timeout's copy to the group) must not lose it
+            line.done()
+            part = getattr(exc, "run_log", None)
+            kept = []
+            if part is not None and part.n:
+                annotate(part)
+                kept.append(f"the run log so far ({part.n} cycles, {part.n * part.dt:.3f} s) in "
+                            f"{_save_log(part, out)}")
+            _close(safe, line)
         raise _interrupted(exc, kept) from None
     except PlantError as exc:  # a safety stop or a device failure: keep what was logged
         error = exc

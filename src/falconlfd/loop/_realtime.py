@@ -70,10 +70,18 @@ def _libc() -> ctypes.CDLL:
 
 @contextlib.contextmanager
 def _realtime_context(enabled: bool, priority: int | None, meta: dict,
-                      lock_memory: bool = True) -> Iterator[None]:
+                      lock_memory: bool = True, noted: list[str] | None = None) -> Iterator[None]:
     """GC off (after a collection of the young generations), timer slack 1 ns, SCHED_FIFO
     when permitted, memory locked (``lock_memory``: a run on the machine's clock; a run on a
-    fake clock skips the ~0.1 s it takes); all restored on exit."""
+    fake clock skips the ~0.1 s it takes); all restored on exit.
+
+    The restore runs with Ctrl-C, SIGTERM and SIGHUP held off (:func:`_signals_deferred`): it
+    takes milliseconds (``munlockall``), and leaving SCHED_FIFO is when a process that sent
+    the run's signal gets the core back to send its second copy (``timeout`` signals the
+    child, then its process group); raised there, that copy replaced the run's own interrupt
+    (which carries the run log) and skipped the rest of the restore (the GC stayed off). The
+    signals held off are appended to ``noted`` when given (the caller decides); without it,
+    one held off after a run that ended by itself is raised as ``KeyboardInterrupt``."""
     meta.setdefault("gc_disabled", False)
     meta.setdefault("sched_fifo", False)
     meta.setdefault("timer_slack_ns", -1)
@@ -86,6 +94,7 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict,
     libc = None
     old_slack = None
     old_policy = None
+    failed = False
     try:  # every step inside: an interrupt during the setup still restores what was done
         # the young generations only: what the run's setup left; a full collection walks
         # every object of the process (0.1-0.5 s in a large one, the app's or a test
@@ -110,18 +119,26 @@ def _realtime_context(enabled: bool, priority: int | None, meta: dict,
                 meta["sched_fifo_error"] = f"{type(exc).__name__}: {exc}"
                 old_policy = None
         yield
+    except BaseException:
+        failed = True
+        raise
     finally:
-        if meta.get("mlocked") and libc is not None:
-            with contextlib.suppress(Exception):
-                libc.munlockall()
-        if old_policy is not None:
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, old_policy[0], old_policy[1])
-        if libc is not None and old_slack is not None and old_slack > 0:
-            with contextlib.suppress(Exception):
-                libc.prctl(_PR_SET_TIMERSLACK, old_slack, 0, 0, 0)
-        if gc_was:
-            gc.enable()
+        with _signals_deferred() as late:
+            if meta.get("mlocked") and libc is not None:
+                with contextlib.suppress(Exception):
+                    libc.munlockall()
+            if old_policy is not None:
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(0, old_policy[0], old_policy[1])
+            if libc is not None and old_slack is not None and old_slack > 0:
+                with contextlib.suppress(Exception):
+                    libc.prctl(_PR_SET_TIMERSLACK, old_slack, 0, 0, 0)
+            if gc_was:
+                gc.enable()
+        if noted is not None:
+            noted.extend(late)
+        elif late and not failed:
+            raise KeyboardInterrupt() if late[0] == "SIGINT" else KeyboardInterrupt(f"signal {late[0]}")
 
 
 @contextlib.contextmanager

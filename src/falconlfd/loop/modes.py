@@ -173,8 +173,9 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
     exc_out: BaseException | None = None
     link = _LinkCounter(plant)
     started, stepped, k, now, prev, r = False, True, 0, 0, 0, None
+    late: list[str] = []  # signals held off while the real-time state was restored
     with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta,
-                                                              pacer.on_machine_clock):
+                                                              pacer.on_machine_clock, late):
         try:
             r = plant.reset()
             _check_homed(r, plant)
@@ -298,6 +299,7 @@ def run_replay(plant: Plant, controller, trajectory, *, approach: float | None =
                 link.totals(log.meta)
                 run.finish(exc_out)
             _raise_noted(noted, exc_out, log)
+    _raise_noted(late, exc_out, log)
     return log
 
 
@@ -414,8 +416,9 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
     started, stepped, k, now, prev, r = False, True, 0, 0, 0, None
     samples = 0
     demo = None
+    late: list[str] = []  # signals held off while the real-time state was restored
     with _terminate_as_interrupt(log.meta), _realtime_context(plant.realtime, realtime_priority, log.meta,
-                                                              pacer.on_machine_clock):
+                                                              pacer.on_machine_clock, late):
         if plant.realtime:  # the journal's writes and fsyncs on a thread of their own
             recorder = _RecorderWriter(recorder)
             log.meta["recorder_thread"] = True
@@ -512,5 +515,6 @@ def run_record(plant: Plant, recorder, *, controller=None, duration: float | Non
                     raise close_err
                 exc_out.add_note(f"closing the recorder also failed: {close_err}")
             _raise_noted(noted, exc_out, log)
+    _raise_noted(late, exc_out, log)
     log.meta["samples"] = samples
     return Recording(demo, log, samples, run.stop_reason)
