@@ -25,6 +25,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[fast,plot,usb,mujoco,study,app,lsl,switch,primitives,test]'
 	$(PY) -c 'from falconlfd._warm import warm_kernels; warm_kernels()'
 	$(PY) -m compileall -q src
+	@# pytest's rewritten test modules (their bytecode cache), so that the workers of the first
+	@# test run do not each rewrite every module (a collection: 10.5 s CPU with no bytecode caches, 3.5 s with them)
+	$(PY) -m pytest --collect-only -q -p no:cacheprovider >/dev/null || true
 	touch $(STAMP)
 
 install: $(STAMP) browser

@@ -33,12 +33,23 @@ def warm_kernels() -> None:
     kin.jacobian_derivative(P, V)
     kin.inverse_kinematics_and_jacobian(P)
     kin.in_workspace(P)
+    ro = P.copy()
+    ro.flags.writeable = False  # a read-only batch is another type to numba, compiled apart
+    kin.inverse_kinematics(ro)
+    kin.jacobian(ro)
+    kin.inverse_kinematics_and_jacobian(ro)
+    kin.jacobian_derivative(ro, V)
     dynamics.cartesian_model(P[0], V[0])
     dynamics.joint_torque(P[0], V[0], V[0])
     if _kernels.JIT:  # the Cartesian model's kernel on its own (the bench's and the tests' call)
         M, S, D, G = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
         _kernels.cartesian_model(P[0], V[0], dynamics.params_vector(dynamics.PAPER_PARAMETERS), 486.0,
                                  M, S, D, G)
+    if _kernels.JIT:  # the inlined helpers, called as the kernels' plain-Python versions call them
+        q, J, Jd, p = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+        _kernels.ik_jac.py_func(0.0, 0.0, 0.11, q, J)
+        _kernels.jdot.py_func(0.0, 0.0, 0.11, 0.01, 0.01, 0.01, J, Jd)
+        _kernels.fk.py_func(float(q[0]), float(q[1]), float(q[2]), 0.0, 0.0, 0.11, 1e-9, 30, 12, p, J)
     traj = minimum_jerk_trajectory((0.0, 0.0, 0.11), (0.0, 0.01, 0.115), 0.05)
     for name in ("computed_torque", "pd"):
         run_replay(FalconSimulator(seed=0, start=traj.start), make_controller(name), traj, approach=0.01)
