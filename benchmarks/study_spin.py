@@ -13,24 +13,14 @@ import numpy as np
 import bench_device as bd
 from falconlfd.loop import _realtime as rt
 
-new_wait = rt._Pacer.wait
+new_init = rt._Pacer.__init__
 
-def old_wait(self):
-    """``_Pacer.wait`` with the fixed lead ``spin_ns``."""
-    self.slot += 1
-    dt_ns = self.dt_ns
-    self.deadline = self.t0 + self.slot * dt_ns
-    now = self.clock.now_ns()
-    if not self.realtime:
-        return now
-    behind = now - self.deadline
-    if behind > rt.MAX_BEHIND * dt_ns:
-        skip = behind // dt_ns
-        self.slot += skip
-        self.skipped += skip
-        self.deadline += skip * dt_ns
-        return now
-    return self.clock.sleep_until_ns(self.deadline, self.spin_ns)
+
+def fixed_init(self, *args, **kwargs):
+    """``_Pacer`` with its shortest lead at the longest: the lead stays ``spin_ns``."""
+    new_init(self, *args, **kwargs)
+    self.min_lead_ns = self.spin_ns
+
 
 secs = float(sys.argv[1]) if len(sys.argv) > 1 else 15.0
 reps = int(sys.argv[2]) if len(sys.argv) > 2 else 3
@@ -38,7 +28,7 @@ res = {"fixed": [], "adaptive": []}
 print("load", open("/proc/loadavg").read().split()[:3])
 for _ in range(reps):
     for mode in ("fixed", "adaptive"):
-        rt._Pacer.wait = old_wait if mode == "fixed" else new_wait
+        rt._Pacer.__init__ = fixed_init if mode == "fixed" else new_init
         c0 = time.process_time()
         log, info = bd.long_run(secs)
         cpu = time.process_time() - c0
